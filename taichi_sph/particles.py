@@ -1,0 +1,57 @@
+"""Particle state as struct-of-arrays Taichi fields, and the fluid lattice.
+
+Fluid particles occupy ids ``0 .. n_fluid-1``, boundary particles ``n_fluid .. n-1``.
+For a boundary particle ``m`` holds Psi_b = rho0 V_b (Akinci et al. 2012, eq. 5) so the
+density sum ``rho_i = sum_j m_j W_ij`` is one formula for both kinds.
+No solver data lives here: methods keep their own fields.
+"""
+
+import numpy as np
+import taichi as ti
+
+
+def block_lattice(lo, hi, spacing: float) -> np.ndarray:
+    """Cell-centred lattice points filling the box [lo, hi] with the given spacing."""
+    axes = []
+    for a, b in zip(lo, hi):
+        n = max(1, int(round((b - a) / spacing)))
+        axes.append(a + (np.arange(n) + 0.5) * spacing)
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(lo))
+
+
+def fluid_positions(scene) -> np.ndarray:
+    """All fluid blocks on one lattice of spacing 2r anchored at the tank origin."""
+    d = 2.0 * scene.particles.radius
+    pts = []
+    for b in scene.blocks:
+        lo = [round(v / d) * d for v in b.min]
+        hi = [max(round(v / d) * d, lo_i + d) for v, lo_i in zip(b.max, lo)]
+        pts.append(block_lattice(lo, hi, d))
+    x = np.concatenate(pts)
+    key = np.round(x / d * 2).astype(np.int64)  # overlapping blocks share lattice points
+    _, first = np.unique(key, axis=0, return_index=True)
+    return x[np.sort(first)]
+
+
+@ti.data_oriented
+class ParticleState:
+    def __init__(self, dim: int, n_fluid: int, n_boundary: int):
+        self.dim, self.n_fluid, self.n_boundary = dim, n_fluid, n_boundary
+        self.n = n_fluid + n_boundary
+        n = max(self.n, 1)
+        self.x = ti.Vector.field(dim, float, n)  # m
+        self.v = ti.Vector.field(dim, float, n)  # m/s
+        self.a = ti.Vector.field(dim, float, n)  # m/s^2, non-pressure acceleration
+        self.rho = ti.field(float, n)  # kg/m^3
+        self.p = ti.field(float, n)  # Pa
+        self.m = ti.field(float, n)  # kg (fluid) or Psi_b = rho0 V_b (boundary)
+        self.n_neighbors = ti.field(ti.i32, n)  # fluid neighbours at the last density pass
+
+    def load(self, x: np.ndarray, v: np.ndarray, m: np.ndarray) -> None:
+        self.x.from_numpy(x.astype(np.float32))
+        self.v.from_numpy(v.astype(np.float32))
+        self.m.from_numpy(m.astype(np.float32))
+
+    def fluid(self, name: str) -> np.ndarray:
+        """A copy of one field for the fluid particles only."""
+        return getattr(self, name).to_numpy()[: self.n_fluid]

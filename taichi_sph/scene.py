@@ -1,0 +1,356 @@
+"""Scenes: frozen dataclasses in SI units, loaded from ``scenes/*.toml``.
+
+A scene file holds only what differs from the defaults below; every default lives
+once, here, with its unit. Unknown keys, wrong types, wrong vector lengths and
+impossible geometry raise :class:`SceneError` with a one-line message naming the key.
+No Taichi import: a scene is checked before Taichi starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+
+def _scenes_dir() -> Path:
+    """``$TAICHI_SPH_SCENES``, the checkout's scenes/, or the installed share/taichi_sph/scenes."""
+    import os
+    import sys
+
+    candidates = [Path(os.environ["TAICHI_SPH_SCENES"])] if os.environ.get("TAICHI_SPH_SCENES") else []
+    candidates += [Path(__file__).resolve().parent.parent / "scenes", Path(sys.prefix) / "share/taichi_sph/scenes"]
+    return next((c for c in candidates if c.is_dir()), candidates[0])
+
+
+SCENES_DIR = _scenes_dir()
+KERNELS = ("cubic_spline", "muller")
+BOUNDARIES = ("particles", "planes")
+EOS = ("tait", "linear")
+SOLVERS = ("wcsph", "pcisph")
+VISCOSITY_MODELS = ("laminar", "artificial")
+FRAME_FORMATS = ("npz", "ply", "vtk")
+
+
+class SceneError(ValueError):
+    """A scene file or override that cannot describe a simulation."""
+
+
+@dataclass(frozen=True)
+class Tank:
+    size: tuple[float, ...] = (2.0, 1.2)  # m, inner extent; the inner faces are at 0 and size
+    boundary: str = "particles"  # "particles" (Akinci 2012) | "planes" (report: clamp + bounce)
+    layers: int = 2  # boundary particle layers behind each wall face
+    volume: str = "lattice"  # boundary volume V_b: "lattice" = (2r)^dim | "akinci" = 1 / sum_k W_bk
+    restitution: float = 0.0  # planes only: fraction of normal speed kept on a bounce
+
+
+@dataclass(frozen=True)
+class Block:
+    min: tuple[float, ...] = (0.0, 0.0)  # m, lower corner of a box of fluid
+    max: tuple[float, ...] = (0.5, 1.0)  # m, upper corner
+
+
+@dataclass(frozen=True)
+class Particles:
+    radius: float = 0.005  # m; lattice spacing 2r, particle volume V0 = (2r)^dim
+    support_factor: float = 4.0  # support radius = support_factor * radius
+
+
+@dataclass(frozen=True)
+class Physics:
+    rest_density: float = 1000.0  # kg/m^3
+    gravity: tuple[float, ...] | None = None  # m/s^2; None -> -9.81 along the last axis
+    gravity_ramp: float = 0.0  # s; > 0 raises gravity smoothly from 0 over this time (Adami et al. 2012)
+    viscosity_model: str = "laminar"  # "laminar" (Morris 1997) | "artificial" (Monaghan 1992)
+    viscosity: float = 0.0  # laminar: kinematic viscosity nu in m^2/s; artificial: alpha (1)
+    boundary_viscosity: float = 0.0  # same unit, fluid-wall friction; 0 = free slip
+    kernel: str = "cubic_spline"  # "cubic_spline" | "muller" (poly6 density, spiky gradient)
+
+
+@dataclass(frozen=True)
+class Time:
+    sim_time: float = 1.0  # s of simulated time
+    cfl: float = 0.4  # multiplies every time-step bound
+    dt: float = 0.0  # s; > 0 fixes the time step, 0 = adaptive
+    dt_max: float = 0.001  # s, cap of the adaptive step (PCISPH's iteration stops converging near 2-3 ms)
+    frame_dt: float = 0.02  # s of simulated time between frames
+
+
+@dataclass(frozen=True)
+class WCSPH:
+    eos: str = "tait"  # "tait" (Becker & Teschner 2007, eq. 7) | "linear" (report: k (rho - rho0))
+    gamma: float = 7.0  # Tait exponent (1)
+    speed_of_sound: float = 0.0  # m/s; 0 -> 10 * sqrt(2 g H), H = top of the fluid (~1 % compression)
+    stiffness: float = 0.0  # m^2/s^2, k of the linear EOS p = k (rho - rho0); 0 -> c^2
+    clamp_pressure: bool = True  # negative pressure set to 0 (free surface)
+
+
+@dataclass(frozen=True)
+class PCISPH:
+    tolerance: float = 1.0  # %, density error allowed at the end of the loop (the paper's eta)
+    error_measure: str = "max"  # "max" | "mean" over fluid particles of max(rho*/rho0 - 1, 0)
+    min_iterations: int = 3
+    max_iterations: int = 50
+    clamp_pressure: bool = True  # negative pressure set to 0 (free surface)
+    warm_start: bool = False  # start from the last step's pressure instead of 0 (not in the paper)
+
+
+@dataclass(frozen=True)
+class Output:
+    format: str = "npz"  # frame files: "npz" | "ply" | "vtk"
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str = "unnamed"
+    description: str = ""
+    dim: int = 2
+    solver: str = "wcsph"  # "wcsph" | "pcisph"
+    tank: Tank = field(default_factory=Tank)
+    blocks: tuple[Block, ...] = (Block(),)
+    particles: Particles = field(default_factory=Particles)
+    physics: Physics = field(default_factory=Physics)
+    time: Time = field(default_factory=Time)
+    wcsph: WCSPH = field(default_factory=WCSPH)
+    pcisph: PCISPH = field(default_factory=PCISPH)
+    output: Output = field(default_factory=Output)
+
+    @property
+    def gravity(self) -> tuple[float, ...]:
+        if self.physics.gravity is not None:
+            return self.physics.gravity
+        return (0.0,) * (self.dim - 1) + (-9.81,)
+
+    @property
+    def fluid_height(self) -> float:
+        """m, top of the highest fluid block above the tank floor."""
+        return max(b.max[self.dim - 1] for b in self.blocks)
+
+    @property
+    def speed_of_sound(self) -> float:
+        """m/s. Becker & Teschner 2007, sec. 3: c >= v_max / sqrt(eta), eta = 1 %."""
+        if self.wcsph.speed_of_sound > 0:
+            return self.wcsph.speed_of_sound
+        g = math.sqrt(sum(c * c for c in self.gravity))
+        return 10.0 * math.sqrt(2.0 * g * max(self.fluid_height, self.particles.radius))
+
+
+SECTIONS = {
+    "tank": Tank,
+    "particles": Particles,
+    "physics": Physics,
+    "time": Time,
+    "wcsph": WCSPH,
+    "pcisph": PCISPH,
+    "output": Output,
+}
+TOP_LEVEL = ("description", "dim", "solver")
+CHOICES = {
+    ("tank", "boundary"): BOUNDARIES,
+    ("tank", "volume"): ("lattice", "akinci"),
+    ("physics", "kernel"): KERNELS,
+    ("physics", "viscosity_model"): VISCOSITY_MODELS,
+    ("wcsph", "eos"): EOS,
+    ("pcisph", "error_measure"): ("mean", "max"),
+    ("output", "format"): FRAME_FORMATS,
+    ("", "solver"): SOLVERS,
+}
+NON_NEGATIVE = {
+    ("tank", "restitution"),
+    ("physics", "viscosity"),
+    ("physics", "boundary_viscosity"),
+    ("physics", "gravity_ramp"),
+    ("time", "dt"),
+    ("wcsph", "speed_of_sound"),
+    ("wcsph", "stiffness"),
+}
+
+
+def _coerce(where: str, value, annotation, dim: int):
+    """Check one value against its dataclass annotation; return the typed value."""
+    hint = typing.get_args(annotation) if typing.get_origin(annotation) else ()
+    if annotation in ("bool", bool):
+        if not isinstance(value, bool):
+            raise SceneError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if annotation in ("int", int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if annotation in ("float", float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise SceneError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if annotation in ("str", str):
+        if not isinstance(value, str):
+            raise SceneError(f"{where}: expected a string, got {value!r}")
+        return value
+    if "tuple" in str(annotation) or hint:
+        if not isinstance(value, list) or not all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) for c in value
+        ):
+            raise SceneError(f"{where}: expected a list of {dim} numbers, got {value!r}")
+        if len(value) != dim:
+            raise SceneError(f"{where}: expected {dim} components (dim = {dim}), got {len(value)}")
+        return tuple(float(c) for c in value)
+    raise SceneError(f"{where}: unsupported value {value!r}")  # pragma: no cover
+
+
+def _build(cls, table: dict, section: str, source: str, dim: int):
+    if not isinstance(table, dict):
+        raise SceneError(f"{source}: [{section}] must be a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in table.items():
+        where = f"{source}: {section}.{key}"
+        if key not in fields:
+            raise SceneError(f"{where}: unknown key (known: {', '.join(fields)})")
+        values[key] = _coerce(where, value, fields[key].type, dim)
+        choices = CHOICES.get((section, key))
+        if choices and values[key] not in choices:
+            raise SceneError(f"{where}: {value!r} is not one of {', '.join(choices)}")
+    return cls(**values)
+
+
+def _positive(where: str, value: float, allow_zero: bool = False) -> None:
+    if value < 0 or (value == 0 and not allow_zero):
+        raise SceneError(f"{where}: must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+
+
+def validate(scene: Scene, source: str) -> Scene:
+    """Geometry and range checks that need more than one value."""
+    d = scene.dim
+    for section in SECTIONS:
+        obj = getattr(scene, section)
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            where = f"{source}: {section}.{f.name}"
+            if isinstance(v, tuple) and len(v) != d:
+                raise SceneError(f"{where}: expected {d} components (dim = {d}), got {len(v)}")
+            if isinstance(v, float) and f.name not in ("gravity",):
+                _positive(where, v, allow_zero=(section, f.name) in NON_NEGATIVE)
+    for i, s in enumerate(scene.tank.size):
+        _positive(f"{source}: tank.size[{i}]", s)
+    if scene.tank.layers < 1:
+        raise SceneError(f"{source}: tank.layers: must be >= 1, got {scene.tank.layers}")
+    if scene.tank.restitution > 1:
+        raise SceneError(f"{source}: tank.restitution: must be in [0, 1], got {scene.tank.restitution}")
+    r = scene.particles.radius
+    if 2 * r > min(scene.tank.size):
+        raise SceneError(f"{source}: particles.radius: {r} m is too large for a tank of {scene.tank.size} m")
+    if scene.particles.support_factor < 2.0:
+        raise SceneError(f"{source}: particles.support_factor: must be >= 2, got {scene.particles.support_factor}")
+    if scene.time.cfl > 1:
+        raise SceneError(f"{source}: time.cfl: must be in (0, 1], got {scene.time.cfl}")
+    p = scene.pcisph
+    if p.min_iterations < 1 or p.max_iterations < p.min_iterations:
+        raise SceneError(
+            f"{source}: pcisph.min_iterations/max_iterations: need 1 <= min <= max, "
+            f"got {p.min_iterations}, {p.max_iterations}"
+        )
+    if not scene.blocks:
+        raise SceneError(f"{source}: block: a scene needs at least one fluid block")
+    for k, b in enumerate(scene.blocks):
+        for i in range(d):
+            if b.max[i] - b.min[i] < 2 * r:
+                raise SceneError(f"{source}: block[{k}]: extent along axis {i} must be >= 2r = {2 * r} m")
+            if b.min[i] < -1e-9 or b.max[i] > scene.tank.size[i] + 1e-9:
+                raise SceneError(
+                    f"{source}: block[{k}]: [{b.min[i]}, {b.max[i]}] on axis {i} is outside the tank "
+                    f"[0, {scene.tank.size[i]}]"
+                )
+    return scene
+
+
+def parse_scene(data: dict, name: str, source: str, overrides: dict | None = None) -> Scene:
+    """Build a Scene from a TOML dict (plus ``section.key`` overrides)."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for dotted, value in (overrides or {}).items():
+        section, _, key = dotted.rpartition(".")
+        if not section:
+            data[key] = value
+        elif section in SECTIONS:
+            data.setdefault(section, {})
+            if not isinstance(data[section], dict):
+                raise SceneError(f"--set {dotted}: [{section}] is not a table")
+            data[section][key] = value
+        else:
+            raise SceneError(f"--set {dotted}: unknown section {section!r} (known: {', '.join(SECTIONS)})")
+    dim = data.get("dim", Scene.dim)
+    if dim not in (2, 3) or isinstance(dim, bool):
+        raise SceneError(f"{source}: dim: must be 2 or 3, got {dim!r}")
+    values: dict = {"name": name}
+    for key, value in data.items():
+        if key in SECTIONS:
+            values[key] = _build(SECTIONS[key], value, key, source, dim)
+        elif key == "block":
+            if not isinstance(value, list):
+                raise SceneError(f"{source}: block: use [[block]] tables")
+            values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim) for k, b in enumerate(value))
+        elif key in TOP_LEVEL:
+            values[key] = _coerce(f"{source}: {key}", value, Scene.__annotations__[key], dim)
+            if (choices := CHOICES.get(("", key))) and values[key] not in choices:
+                raise SceneError(f"{source}: {key}: {value!r} is not one of {', '.join(choices)}")
+        else:
+            known = ", ".join([*TOP_LEVEL, "block", *SECTIONS])
+            raise SceneError(f"{source}: {key}: unknown key (known: {known})")
+    for key, cls in SECTIONS.items():  # defaults for sections with vectors must match dim
+        values.setdefault(key, cls())
+    if "size" not in (data.get("tank") or {}) and dim == 3:
+        values["tank"] = dataclasses.replace(values["tank"], size=(2.0, 1.2, 0.5))
+    if "blocks" not in values and dim == 3:
+        values["blocks"] = (Block(min=(0.0, 0.0, 0.0), max=(0.5, 1.0, 0.5)),)
+    return validate(Scene(**values), source)
+
+
+def scene_path(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return path
+    return SCENES_DIR / f"{name_or_path}.toml"
+
+
+def load_scene(name_or_path: str, overrides: dict | None = None) -> Scene:
+    """Load ``scenes/<name>.toml`` or a path; raise SceneError on any problem."""
+    path = scene_path(name_or_path)
+    if not path.is_file():
+        known = ", ".join(list_scenes()) or "none"
+        raise SceneError(f"{name_or_path}: no such scene file {path} (shipped scenes: {known})")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: TOML syntax error: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: cannot read: {exc}") from None
+    return parse_scene(data, path.stem, str(path), overrides)
+
+
+def list_scenes() -> dict[str, str]:
+    """Shipped scene names with their one-line descriptions."""
+    out = {}
+    for path in sorted(SCENES_DIR.glob("*.toml")):
+        try:
+            desc = tomllib.loads(path.read_text()).get("description", "")
+        except (tomllib.TOMLDecodeError, OSError):
+            desc = "(unreadable)"
+        out[path.stem] = str(desc)
+    return out
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``section.key=value`` -> (``section.key``, TOML-typed value; bare words are strings)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise SceneError(f"--set {text}: expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.strip(), value

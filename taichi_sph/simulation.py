@@ -1,0 +1,198 @@
+"""Simulation.from_scene: wires particles, walls and a solver; steps; keeps metrics.
+
+Assumes Taichi is initialised (``cli`` owns the only ``ti.init``; tests use a fixture).
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .boundary import make_boundary
+from .particles import ParticleState, fluid_positions
+from .pcisph import PCISPH
+from .smoothing import lattice_sums, make_kernel
+from .solver import Diverged, Health, StepStats
+from .wcsph import WCSPH
+
+SOLVERS = {"wcsph": WCSPH, "pcisph": PCISPH}
+FRONT_MIN_NEIGHBORS = 3  # a particle with fewer fluid neighbours is splash, not front
+
+
+@dataclass
+class Metrics:
+    steps: int = 0
+    dt_min: float = math.inf
+    dt_max: float = 0.0
+    dt_sum: float = 0.0
+    err_avg_sum: float = 0.0  # sum over steps of the per-step mean compression
+    err_max: float = 0.0
+    err_max_sum: float = 0.0  # sum over steps of the per-step max compression
+    iterations_sum: int = 0
+    iterations_max: int = 0
+    nonconverged: int = 0
+    nonconverged_run: int = 0  # consecutive, for the health check
+    wall_s: float = 0.0
+    last: StepStats | None = None
+    front: list = field(default_factory=list)
+
+
+def particle_mass(scene) -> float:
+    """kg: m = rho0 / sum_j W_ij on the lattice of spacing 2r, i.e. rho0 V0 with V0 = (2r)^dim
+    corrected by the kernel's lattice sum (1.00086 for the cubic spline at support 4r in
+    2D), so a block laid out on the lattice starts exactly at rest density."""
+    support = scene.particles.support_factor * scene.particles.radius
+    W = make_kernel(scene.physics.kernel, support, scene.dim)
+    return scene.physics.rest_density / lattice_sums(W, scene.dim, 2.0 * scene.particles.radius)["value"]
+
+
+class Simulation:
+    def __init__(self, scene, solver: str | None = None, deterministic: bool = True, health: Health = Health()):
+        self.scene = scene
+        self.solver_name = solver or scene.solver
+        self.health = health
+        boundary = make_boundary(scene)
+        x_fluid, x_wall = fluid_positions(scene), boundary.positions()
+        state = ParticleState(scene.dim, len(x_fluid), len(x_wall))
+        mass = particle_mass(scene)
+        state.load(
+            np.concatenate([x_fluid, x_wall]),
+            np.zeros((state.n, scene.dim)),
+            np.concatenate([np.full(len(x_fluid), mass), np.zeros(len(x_wall))]),
+        )
+        self.state = state
+        self.solver = SOLVERS[self.solver_name](scene, state, boundary, deterministic)
+        self.solver.prepare()
+        self.t = 0.0
+        self.metrics = Metrics()
+        g = math.sqrt(sum(c * c for c in scene.gravity))
+        self.dt = self.solver.time_step(0.0, g)
+        self.v_limit = health.max_speed_factor * (
+            math.sqrt(2.0 * g * scene.fluid_height) + (self.solver.c if self.solver.uses_sound_speed else 0.0)
+        )
+
+    @classmethod
+    def from_scene(cls, scene, **kwargs) -> "Simulation":
+        return cls(scene, **kwargs)
+
+    def step(self) -> StepStats:
+        """One step of the current dt; raises Diverged when the health check fails."""
+        dt = self.dt
+        start = time.perf_counter()
+        stats = self.solver.step(dt, self.t)
+        self.metrics.wall_s += time.perf_counter() - start
+        self.t += dt
+        self._record(stats, dt)
+        reason = self.check_health(stats)
+        if reason:
+            raise Diverged(f"step {self.metrics.steps}, t = {self.t:.6g} s: {reason}")
+        self.dt = self.solver.time_step(stats.v_max, stats.a_max)
+        return stats
+
+    def _record(self, stats: StepStats, dt: float) -> None:
+        m = self.metrics
+        m.steps += 1
+        m.last = stats
+        m.dt_min, m.dt_max, m.dt_sum = min(m.dt_min, dt), max(m.dt_max, dt), m.dt_sum + dt
+        if math.isfinite(stats.density_error_avg):
+            m.err_avg_sum += stats.density_error_avg
+            m.err_max_sum += stats.density_error_max
+            m.err_max = max(m.err_max, stats.density_error_max)
+        if isinstance(self.solver, PCISPH):
+            it = self.solver.last_iterations
+            m.iterations_sum += it
+            m.iterations_max = max(m.iterations_max, it)
+            converged = self.solver.last_converged
+            m.nonconverged += not converged
+            m.nonconverged_run = 0 if converged else m.nonconverged_run + 1
+
+    def check_health(self, stats: StepStats) -> str | None:
+        """One reason the state cannot be trusted, or None."""
+        h = self.health
+        if stats.non_finite:
+            return f"{stats.non_finite} particles with NaN/Inf velocity or acceleration"
+        if stats.outside:
+            return f"{stats.outside} particles left the tank"
+        if not stats.v_max <= self.v_limit:
+            return f"speed {stats.v_max:.3g} m/s exceeds the plausible {self.v_limit:.3g} m/s"
+        if not stats.density_error_avg <= h.max_mean_compression:
+            return f"density error runaway: mean compression {100 * stats.density_error_avg:.3g} %"
+        fixed = self.scene.pcisph.min_iterations == self.scene.pcisph.max_iterations  # tolerance not a goal
+        if self.metrics.nonconverged_run >= h.max_nonconverged_steps and not fixed:
+            return f"PCISPH did not converge for {self.metrics.nonconverged_run} consecutive steps"
+        return None
+
+    def run(self, until: float, frame_dt: float | None = None, on_frame=None, on_step=None) -> None:
+        """Step to ``until`` s; call ``on_frame(sim)`` at t = 0 and every ``frame_dt``."""
+        frame_dt = frame_dt or self.scene.time.frame_dt
+        next_frame = self.t if not self.metrics.steps else self.t + frame_dt
+        while True:
+            if self.t >= next_frame - 1e-12:
+                self.record_front()
+                if on_frame:
+                    on_frame(self)
+                next_frame += frame_dt
+            if self.t >= until - 1e-12:
+                break
+            self.step()
+            if on_step:
+                on_step(self)
+
+    # --- measurements -----------------------------------------------------------
+    def front_position(self) -> float:
+        """m, largest x of fluid particles with >= 3 fluid neighbours, from the inner
+        face of the wall behind the column (x = 0)."""
+        x = self.state.fluid("x")[:, 0]
+        nb = self.state.fluid("n_neighbors")
+        ok = nb >= FRONT_MIN_NEIGHBORS
+        return float(x[ok].max()) if ok.any() else float("nan")
+
+    def record_front(self) -> None:
+        self.metrics.front.append([self.t, self.front_position()])
+
+    def kinetic_energy(self) -> float:
+        """J (per m in 2D): sum of m v^2 / 2 over fluid particles."""
+        v = self.state.fluid("v").astype(np.float64)
+        m = self.state.fluid("m").astype(np.float64)
+        return float(0.5 * np.sum(m * np.sum(v * v, axis=1)))
+
+    def summary(self) -> dict:
+        m, s = self.metrics, self.state
+        steps = max(m.steps, 1)
+        out = {
+            "scene": self.scene.name,
+            "solver": self.solver_name,
+            "dim": self.scene.dim,
+            "fluid_particles": s.n_fluid,
+            "boundary_particles": s.n_boundary,
+            "particle_radius": self.scene.particles.radius,
+            "support_radius": self.solver.support,
+            "steps": m.steps,
+            "sim_time": self.t,
+            "wall_s": m.wall_s,
+            "steps_per_s": m.steps / m.wall_s if m.wall_s else 0.0,
+            "particle_steps_per_s": m.steps * s.n_fluid / m.wall_s if m.wall_s else 0.0,
+            "dt_min": m.dt_min if m.steps else 0.0,
+            "dt_max": m.dt_max,
+            "dt_mean": m.dt_sum / steps,
+            "density_error_avg_pct": 100.0 * m.err_avg_sum / steps,
+            "density_error_max_pct": 100.0 * m.err_max,
+            "density_error_step_max_avg_pct": 100.0 * m.err_max_sum / steps,
+            "speed_of_sound": self.solver.c if self.solver.uses_sound_speed else None,
+            "kinetic_energy": self.kinetic_energy(),
+            "status": "ok",
+        }
+        if isinstance(self.solver, PCISPH):
+            out["pcisph_iterations_avg"] = m.iterations_sum / steps
+            out["pcisph_iterations_max"] = m.iterations_max
+            out["pcisph_nonconverged_steps"] = m.nonconverged
+            out["pcisph_nonconverged_share"] = m.nonconverged / steps
+            out["pcisph_tolerance_pct"] = self.scene.pcisph.tolerance
+            out["pcisph_error_measure"] = self.scene.pcisph.error_measure
+        if self.scene.name.startswith("dam_break"):
+            out["front"] = m.front
+        return out
+
+
+__all__ = ["Simulation", "SOLVERS", "Diverged"]

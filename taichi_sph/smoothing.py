@@ -1,0 +1,115 @@
+"""Smoothing kernels W with compact support radius ``h`` (here h is the *support*).
+
+- ``cubic_spline``: Monaghan's M4 spline as written by Koschier et al. 2019 (eq. 4),
+  support h, sigma = 40/(7 pi h^2) in 2D, 8/(pi h^3) in 3D.
+- ``muller``: the report's set from Mueller, Charypar & Gross 2003: poly6 for values
+  (eq. 20), spiky for gradients (eq. 21).
+
+Each kernel offers ``value(r)`` with r = |r_ij|, ``grad(r_ij)`` = grad_i W(r_ij), and
+``grad_source(r)``: the kernel whose gradient ``grad`` is (``value`` itself for the
+cubic spline, the spiky kernel for the Mueller set).
+"""
+
+
+import math
+
+import taichi as ti
+
+
+@ti.data_oriented
+class CubicSpline:
+    def __init__(self, h: float, dim: int):
+        self.h, self.dim = h, dim
+        self.sigma = 40.0 / (7.0 * math.pi * h**2) if dim == 2 else 8.0 / (math.pi * h**3)
+
+    @ti.func
+    def value(self, r):
+        q = r / self.h
+        w = 0.0
+        if q <= 0.5:
+            w = 6.0 * (q * q * q - q * q) + 1.0
+        elif q <= 1.0:
+            w = 2.0 * (1.0 - q) ** 3
+        return self.sigma * w
+
+    @ti.func
+    def grad_source(self, r):
+        return self.value(r)
+
+    @ti.func
+    def grad(self, r_ij):
+        r = r_ij.norm()
+        q = r / self.h
+        dw = 0.0  # dW/dr
+        if r > 1e-9 * self.h:
+            if q <= 0.5:
+                dw = 6.0 * (3.0 * q * q - 2.0 * q)
+            elif q <= 1.0:
+                dw = -6.0 * (1.0 - q) ** 2
+        return (self.sigma * dw / (self.h * ti.max(r, 1e-12 * self.h))) * r_ij
+
+
+@ti.data_oriented
+class Muller:
+    def __init__(self, h: float, dim: int):
+        self.h, self.dim = h, dim
+        if dim == 2:
+            self.poly6 = 4.0 / (math.pi * h**8)
+            self.spiky = 10.0 / (math.pi * h**5)
+            self.spiky_grad = -30.0 / (math.pi * h**5)
+        else:
+            self.poly6 = 315.0 / (64.0 * math.pi * h**9)
+            self.spiky = 15.0 / (math.pi * h**6)
+            self.spiky_grad = -45.0 / (math.pi * h**6)
+
+    @ti.func
+    def value(self, r):
+        w = 0.0
+        if r <= self.h:
+            w = self.poly6 * (self.h * self.h - r * r) ** 3
+        return w
+
+    @ti.func
+    def grad_source(self, r):
+        w = 0.0
+        if r <= self.h:
+            w = self.spiky * (self.h - r) ** 3
+        return w
+
+    @ti.func
+    def grad(self, r_ij):
+        r = r_ij.norm()
+        g = ti.Vector.zero(float, self.dim)
+        if 1e-9 * self.h < r <= self.h:
+            g = (self.spiky_grad * (self.h - r) ** 2 / r) * r_ij
+        return g
+
+
+def lattice_sums(W, dim: int, spacing: float) -> dict:
+    """Sums over the neighbours j of a particle at the origin of a full square lattice:
+    ``value`` = sum_j W_ij (self included), ``grad_sq`` = |sum_j grad W_ij|^2,
+    ``grad_dot`` = sum_j grad W_ij . grad W_ij (PCISPH's prototype particle)."""
+    k = int(math.ceil(W.h / spacing))
+
+    @ti.kernel
+    def _sums() -> ti.types.vector(3, float):
+        g = ti.Vector.zero(float, dim)
+        w, gg = 0.0, 0.0
+        ti.loop_config(serialize=True)
+        for I in ti.grouped(ti.ndrange(*((-k, k + 1),) * dim)):
+            r_ij = -spacing * ti.cast(I, float)
+            w += W.value(r_ij.norm())
+            grad = W.grad(r_ij)
+            g += grad
+            gg += grad.dot(grad)
+        return ti.Vector([w, g.dot(g), gg])
+
+    w, grad_sq, grad_dot = (float(c) for c in _sums())
+    return {"value": w, "grad_sq": grad_sq, "grad_dot": grad_dot}
+
+
+KERNELS = {"cubic_spline": CubicSpline, "muller": Muller}
+
+
+def make_kernel(name: str, h: float, dim: int):
+    return KERNELS[name](h, dim)

@@ -1,0 +1,218 @@
+"""The SPH time step, written once; pressure solvers override ``solve_pressure``.
+
+``step(dt)``: rebuild grid -> density -> non-pressure acceleration (gravity, viscosity)
+-> ``solve_pressure(dt)`` -> symplectic Euler -> walls -> one reduction for statistics
+and the health check. The time step is the MIN of the CFL, force and viscous bounds
+(Becker & Teschner 2007, eqs. 12-13; Monaghan 1992) times the scene's CFL number.
+"""
+
+import math
+from dataclasses import dataclass
+
+import taichi as ti
+
+from . import terms
+from .grid import HashGrid
+from .particles import ParticleState
+from .smoothing import make_kernel
+
+STAT_FIELDS = ("v_max", "a_max", "err_sum", "err_max", "non_finite", "outside")
+
+
+@dataclass(frozen=True)
+class Health:
+    """Where a run counts as diverged. A step that breaks one of these is not trusted."""
+
+    max_mean_compression: float = 0.10  # mean of max(rho/rho0 - 1, 0) over fluid particles
+    max_speed_factor: float = 20.0  # v_max above this times the expected speed sqrt(2 g H) (+ c)
+    max_nonconverged_steps: int = 50  # consecutive PCISPH steps that hit max_iterations
+
+
+@dataclass
+class StepStats:
+    v_max: float
+    a_max: float
+    density_error_avg: float  # fraction, mean over fluid of max(rho/rho0 - 1, 0)
+    density_error_max: float
+    non_finite: int
+    outside: int
+
+
+class Diverged(RuntimeError):
+    """The health check found a state that cannot be trusted."""
+
+
+@ti.data_oriented
+class Solver:
+    name = "base"
+    uses_sound_speed = False  # whether the CFL bound carries the speed of sound
+    # Wall pressure mirroring makes the fluid row on a wall carry the right pressure
+    # (still water, PCISPH: +2.6 % instead of +19 %) but makes WCSPH gain energy there
+    # (kinetic energy x100 in 1.5 s of still water, measured), so each solver chooses.
+    mirror_wall_pressure = False
+
+    def __init__(self, scene, state: ParticleState, boundary, deterministic: bool = True):
+        self.scene, self.state, self.boundary = scene, state, boundary
+        self.dim = scene.dim
+        self.rho0 = scene.physics.rest_density
+        self.radius = scene.particles.radius
+        self.support = scene.particles.support_factor * self.radius
+        self.h_s = 0.5 * self.support  # smoothing length (Monaghan's h)
+        self.volume0 = (2.0 * self.radius) ** self.dim  # m^dim, V0 = (2r)^dim
+        self.c = scene.speed_of_sound
+        self.W = make_kernel(scene.physics.kernel, self.support, self.dim)
+        self.grid = HashGrid(state.n, self.dim, self.support, deterministic)
+        self.n_fluid = state.n_fluid
+        self.gravity = ti.Vector(list(scene.gravity))
+        self.viscosity = scene.physics.viscosity  # may change at run time (kernel argument)
+        self.boundary_viscosity = scene.physics.boundary_viscosity
+        self.has_viscosity = self.viscosity > 0 or self.boundary_viscosity > 0
+        self.artificial = scene.physics.viscosity_model == "artificial"
+        self.tank = tuple(scene.tank.size)
+        self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
+        boundary.bind(self.grid, self.W, self.n_fluid)
+
+    def prepare(self) -> None:
+        """Once before the first step: boundary volumes on the initial grid."""
+        self.grid.build(self.state.x, self.state.n)
+        self.boundary.prepare(self)
+        self.compute_density(self.state.x, self.state.rho)  # rho, neighbour counts at t = 0
+
+    # --- the step -------------------------------------------------------------
+    def step(self, dt: float, t: float = 0.0) -> StepStats:
+        """Advance from time t by dt."""
+        s = self.state
+        self.gravity_scale = self.gravity_ramp(t)
+        self.grid.build(s.x, s.n)
+        self.compute_density(s.x, s.rho)
+        self.nonpressure_accel(self.viscosity, self.boundary_viscosity, self.gravity_scale)
+        self.solve_pressure(dt)
+        self.integrate(dt)
+        return self.statistics()
+
+    def solve_pressure(self, dt: float) -> None:
+        raise NotImplementedError
+
+    def gravity_ramp(self, t: float) -> float:
+        """0.5 (sin((t / t_ramp - 0.5) pi) + 1) for t < t_ramp, else 1 (Adami et al. 2012,
+        sec. 4.1): gravity switched on smoothly excites no pressure waves."""
+        t_ramp = self.scene.physics.gravity_ramp
+        if t >= t_ramp:
+            return 1.0
+        return 0.5 * (math.sin((t / t_ramp - 0.5) * math.pi) + 1.0)
+
+    def time_step(self, v_max: float, a_max: float) -> float:
+        """dt = cfl * min(h/(c + v_max), sqrt(h/a_max), h^2/nu), capped at dt_max."""
+        t = self.scene.time
+        if t.dt > 0:
+            return t.dt
+        c = self.c if self.uses_sound_speed else 0.0
+        bounds = [t.dt_max / t.cfl]
+        if c + v_max > 0:
+            bounds.append(self.h_s / (c + v_max))
+        if a_max > 0:
+            bounds.append(math.sqrt(self.h_s / a_max))
+        if self.viscosity > 0 and not self.artificial:
+            bounds.append(self.h_s**2 / self.viscosity)
+        return t.cfl * min(bounds)
+
+    # --- passes shared by every solver ----------------------------------------
+    @ti.kernel
+    def compute_density(self, x: ti.template(), rho: ti.template()):
+        for i in range(self.n_fluid):
+            acc = ti.Vector([self.state.m[i] * self.W.value(0.0), 0.0])
+            self.grid.for_each_neighbor(i, x, self._visit_density, acc)
+            rho[i] = acc[0]
+            self.state.n_neighbors[i] = ti.cast(acc[1], ti.i32)
+
+    @ti.func
+    def _visit_density(self, i, j, r_ij, acc: ti.template()):
+        acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)
+        if j < self.n_fluid:
+            acc[1] += 1.0
+
+    @ti.kernel
+    def nonpressure_accel(self, nu: float, nu_b: float, g_scale: float):
+        for i in range(self.n_fluid):
+            a = g_scale * self.gravity
+            if ti.static(self.has_viscosity):
+                acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
+                self.grid.for_each_neighbor(i, self.state.x, self._visit_viscosity, acc)
+                for d in ti.static(range(self.dim)):
+                    a[d] += acc[3 + d]
+            self.state.a[i] = a
+
+    @ti.func
+    def _visit_viscosity(self, i, j, r_ij, acc: ti.template()):
+        s = self.state
+        coef = acc[1] if j < self.n_fluid else acc[2]
+        v_ij = s.v[i] - s.v[j]
+        a = ti.Vector.zero(float, self.dim)
+        if ti.static(self.artificial):
+            rho_j = s.rho[j] if j < self.n_fluid else self.rho0
+            a = terms.artificial_viscosity_term(self.W, coef, self.c, s.m[j], s.rho[i], rho_j, v_ij, r_ij, self.h_s)
+        else:
+            vol_j = s.m[j] / (s.rho[j] if j < self.n_fluid else self.rho0)
+            a = terms.laminar_viscosity_term(self.W, self.dim, coef, vol_j, v_ij, r_ij, self.h_s)
+        for d in ti.static(range(self.dim)):
+            acc[3 + d] += a[d]
+
+    @ti.kernel
+    def pressure_accel(self, x: ti.template()):
+        """a_p from state.p at positions x. A boundary neighbour b adds -Psi_b p_i/rho_i^2
+        grad W_ib (Akinci et al. 2012, eq. 10), twice that where the solver mirrors the
+        pressure (p_b = p_i, rho_b = rho_i); see ``mirror_wall_pressure``."""
+        for i in range(self.n_fluid):
+            acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
+            self.grid.for_each_neighbor(i, x, self._visit_pressure, acc)
+            for d in ti.static(range(self.dim)):
+                self.a_p[i][d] = acc[1 + d]
+
+    @ti.func
+    def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
+        pj_rho2 = acc[0] if ti.static(self.mirror_wall_pressure) else 0.0
+        if j < self.n_fluid:
+            pj_rho2 = self._p_over_rho2(j)
+        a = terms.pressure_term(self.W, self.state.m[j], acc[0], pj_rho2, r_ij)
+        for d in ti.static(range(self.dim)):
+            acc[1 + d] += a[d]
+
+    @ti.func
+    def _p_over_rho2(self, j):
+        """p_j / rho_j^2 of a fluid particle; PCISPH divides by rho0^2 instead."""
+        return self.state.p[j] / (self.state.rho[j] * self.state.rho[j])
+
+    @ti.kernel
+    def integrate(self, dt: float):
+        """Symplectic Euler: v += dt a, then x += dt v (K19 sec. 3.3)."""
+        s = self.state
+        for i in range(self.n_fluid):
+            v = s.v[i] + dt * (s.a[i] + self.a_p[i])
+            x = s.x[i] + dt * v
+            s.x[i], s.v[i] = self.boundary.collide(x, v)
+
+    @ti.kernel
+    def _reduce(self) -> ti.types.vector(6, float):
+        s = self.state
+        v_max, a_max, err_sum, err_max, bad, outside = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        margin = self.support
+        for i in range(self.n_fluid):
+            v2 = s.v[i].norm_sqr()
+            a2 = (s.a[i] + self.a_p[i]).norm_sqr()
+            if not (ti.math.isinf(v2) or ti.math.isnan(v2) or ti.math.isnan(a2) or ti.math.isinf(a2)):
+                ti.atomic_max(v_max, v2)
+                ti.atomic_max(a_max, a2)
+            else:
+                bad += 1.0
+            err = ti.max(s.rho[i] / self.rho0 - 1.0, 0.0)
+            err_sum += err
+            ti.atomic_max(err_max, err)
+            for d in ti.static(range(self.dim)):
+                if not (-margin <= s.x[i][d] <= self.tank[d] + margin):
+                    outside += 1.0
+        return ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside])
+
+    def statistics(self) -> StepStats:
+        v_max, a_max, err_sum, err_max, bad, outside = (float(c) for c in self._reduce())
+        n = max(self.n_fluid, 1)
+        return StepStats(v_max, a_max, err_sum / n, err_max, int(bad), int(outside))

@@ -1,0 +1,114 @@
+"""Error metrics against reference data, kept apart from the simulation so they can be
+unit tested on synthetic input.
+
+- Dam-break surge front vs Martin & Moyce (1952): Z = x / a, T = t sqrt(2 g / a); RMS and
+  max relative error of Z over T in [0.8, 3.0], raw and with the experiment shifted by a
+  fixed dT (the gate in the experiment delays the collapse; published comparisons use
+  dT = 0.175).
+- Still water vs hydrostatics: p(y) = rho0 g (H - y).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+DATA_DIR_CANDIDATES = ("shared/data", "../shared/data")
+MARTIN_MOYCE = "martin_moyce_1952_surge_front.csv"
+GATE_SHIFT_T = 0.175  # dimensionless time the experiment's gate delays the collapse
+
+
+def find_reference(name: str = MARTIN_MOYCE, root: Path | None = None) -> Path:
+    """Locate a reference CSV: ``$TAICHI_SPH_DATA``, then shared/data beside or above the
+    project, then the package's copy."""
+    import os
+
+    here = Path(__file__).resolve().parent.parent
+    candidates = [Path(os.environ["TAICHI_SPH_DATA"]) / name] if os.environ.get("TAICHI_SPH_DATA") else []
+    for base in (root, Path.cwd(), here):
+        if base is not None:
+            candidates += [Path(base) / d / name for d in DATA_DIR_CANDIDATES]
+    candidates.append(Path(__file__).resolve().parent / "data" / name)
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise FileNotFoundError(f"reference data {name} not found (looked in {', '.join(map(str, candidates))})")
+
+
+def load_reference(path: Path | None = None) -> np.ndarray:
+    """(n, 2) array of (T, Z) from a CSV with '#' comments and a 'T,Z' header."""
+    path = path or find_reference()
+    rows = []
+    for line in Path(path).read_text().splitlines():
+        line = line.strip()
+        if not line or line.startswith("#") or not (line[0].isdigit() or line[0] in "-."):
+            continue
+        rows.append([float(v) for v in line.split(",")[:2]])
+    return np.asarray(rows)
+
+
+@dataclass(frozen=True)
+class FrontError:
+    rms: float  # relative RMS of Z over the window
+    max: float  # max relative |dZ| / Z
+    points: int  # reference points inside the window
+
+
+def front_error(
+    t: np.ndarray, x_front: np.ndarray, a: float, g: float, reference: np.ndarray,
+    shift_T: float = 0.0, window: tuple[float, float] = (0.8, 3.0),
+) -> FrontError:
+    """Relative error of the simulated Z(T) against reference (T, Z) points in ``window``.
+
+    ``shift_T`` > 0 moves the experiment earlier by that much (its collapse started late):
+    the reference point (T_k, Z_k) is compared with the simulation at T_k - shift_T.
+    """
+    T = np.asarray(t, float) * math.sqrt(2.0 * g / a)
+    Z = np.asarray(x_front, float) / a
+    ok = np.isfinite(Z)
+    T, Z = T[ok], Z[ok]
+    T_ref = reference[:, 0] - shift_T
+    inside = (reference[:, 0] >= window[0]) & (reference[:, 0] <= window[1]) & (T_ref >= T.min()) & (T_ref <= T.max())
+    if not inside.any():
+        return FrontError(float("nan"), float("nan"), 0)
+    Z_sim = np.interp(T_ref[inside], T, Z)
+    rel = (Z_sim - reference[inside, 1]) / reference[inside, 1]
+    return FrontError(float(np.sqrt(np.mean(rel**2))), float(np.max(np.abs(rel))), int(inside.sum()))
+
+
+@dataclass(frozen=True)
+class HydrostaticFit:
+    slope: float  # Pa/m, fitted dp/dy
+    bottom_pressure: float  # Pa, fit at y = 0
+    slope_error: float  # relative to -rho0 g
+    bottom_error: float  # relative to rho0 g H
+
+
+def hydrostatic_fit(
+    y: np.ndarray, p: np.ndarray, rho0: float, g: float, depth: float, skin: float = 0.0, floor: float = 0.0
+) -> HydrostaticFit:
+    """Least-squares line p = p0 + k y, compared with p = rho0 g (H - y).
+
+    Fitted through particles deeper than ``skin`` below the surface (the free-surface
+    layer has clamped, deficient pressure) and higher than ``floor`` above the bottom
+    (where the kernel is cut by the wall); p0 is the line extrapolated to y = 0."""
+    y, p = np.asarray(y, float), np.asarray(p, float)
+    keep = (y < depth - skin) & (y > floor)
+    k, p0 = np.polyfit(y[keep], p[keep], 1)
+    exact = rho0 * g * depth
+    return HydrostaticFit(float(k), float(p0), float(k / (-rho0 * g) - 1.0), float(p0 / exact - 1.0))
+
+
+def largest_stable(values, is_stable) -> tuple[float | None, float | None]:
+    """Walk increasing ``values`` until ``is_stable(v)`` is False.
+
+    Returns (largest stable value, first unstable value); None where there is none."""
+    stable = None
+    for v in values:
+        if not is_stable(v):
+            return stable, v
+        stable = v
+    return stable, None

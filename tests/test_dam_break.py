@@ -1,0 +1,63 @@
+"""2D dam break: conservation, a moving front, PCISPH's larger time step, and the
+surge front against Martin & Moyce (1952)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from taichi_sph.validation import front_error, load_reference
+
+from helpers import run_scene
+
+A = 0.5  # m, column width
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def wcsph_run():
+    return run_scene("dam_break_2d", "wcsph", 0.1)
+
+
+@pytest.fixture(scope="module")
+def pcisph_run():
+    T_end = 2.6
+    return run_scene("dam_break_2d", "pcisph", T_end / math.sqrt(2 * G / A))
+
+
+def test_count_mass_and_finite(wcsph_run, pcisph_run):
+    for sim in (wcsph_run, pcisph_run):
+        assert sim.state.n_fluid == 5000
+        m = sim.state.fluid("m")
+        assert np.all(m == m[0])
+        for name in ("x", "v", "rho", "p"):
+            assert np.all(np.isfinite(sim.state.fluid(name)))
+
+
+def test_front_moves_forward(wcsph_run, pcisph_run):
+    for sim in (wcsph_run, pcisph_run):
+        front = np.asarray(sim.metrics.front)
+        assert front[0, 1] == pytest.approx(A - sim.scene.particles.radius, abs=1e-6)
+        assert front[-1, 1] > front[0, 1] + 0.02
+        assert np.all(np.diff(front[:, 1]) > -0.01)  # no big step back
+
+
+def test_pcisph_step_is_at_least_five_times_wcsph(wcsph_run, pcisph_run):
+    w = wcsph_run.summary()
+    p = pcisph_run.summary()
+    assert p["dt_mean"] >= 5 * w["dt_mean"], (p["dt_mean"], w["dt_mean"])
+
+
+def test_pcisph_density_error_within_tolerance(pcisph_run):
+    s = pcisph_run.summary()
+    tol = pcisph_run.scene.pcisph.tolerance
+    assert s["density_error_avg_pct"] <= 2 * tol
+    assert s["pcisph_iterations_avg"] >= pcisph_run.scene.pcisph.min_iterations
+    assert s["pcisph_nonconverged_share"] < 0.1
+
+
+def test_front_within_15_percent_of_experiment(pcisph_run):
+    front = np.asarray(pcisph_run.metrics.front)
+    err = front_error(front[:, 0], front[:, 1], A, G, load_reference(), window=(1.0, 2.5))
+    assert err.points >= 2
+    assert err.max < 0.15, err

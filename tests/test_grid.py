@@ -1,0 +1,65 @@
+"""The hashed grid's neighbour loop finds exactly the brute-force neighbour sets."""
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from taichi_sph.grid import HashGrid
+
+SUPPORT = 0.1  # m
+
+
+def neighbour_sets(X: np.ndarray, dim: int):
+    n = len(X)
+    x = ti.Vector.field(dim, ti.f32, n)
+    x.from_numpy(X.astype(np.float32))
+    grid = HashGrid(n, dim, SUPPORT)
+    count = ti.field(ti.i32, n)
+    id_sum = ti.field(ti.i64, n)
+    id_sq = ti.field(ti.i64, n)
+
+    @ti.func
+    def visit(i, j, r_ij, acc: ti.template()):
+        acc[0] += 1
+        acc[1] += j
+        acc[2] += j * j
+
+    @ti.kernel
+    def run():
+        for i in range(n):
+            acc = ti.Vector([0, 0, 0], ti.i64)
+            grid.for_each_neighbor(i, x, visit, acc)
+            count[i], id_sum[i], id_sq[i] = acc[0], acc[1], acc[2]
+
+    grid.build(x, n)
+    run()
+    return count.to_numpy(), id_sum.to_numpy(), id_sq.to_numpy()
+
+
+def brute_force(X: np.ndarray):
+    X32 = X.astype(np.float32)
+    d2 = ((X32[:, None, :] - X32[None, :, :]) ** 2).sum(-1)
+    m = (d2 < np.float32(SUPPORT * SUPPORT)) & ~np.eye(len(X), dtype=bool)
+    ids = np.arange(len(X), dtype=np.int64)
+    return m.sum(1), (m * ids).sum(1), (m * ids * ids).sum(1)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_random_particles_match_brute_force(dim):
+    rng = np.random.default_rng(dim)
+    X = rng.uniform(-0.25, 0.45, (2500, dim))
+    X[:60] = rng.uniform(0, 0.01, (60, dim))  # many particles in one cell
+    X[60:80] = 0.0  # coincident particles, corner of a cell
+    X[80:100, 0] = SUPPORT * np.arange(20) * 0.5  # on cell edges
+    for got, want in zip(neighbour_sets(X, dim), brute_force(X)):
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_hash_collisions_are_not_double_counted(dim):
+    # a sparse cloud over many cells: far more cells than slots per particle
+    rng = np.random.default_rng(10 + dim)
+    X = rng.uniform(-5.0, 5.0, (600, dim))
+    X[300:] = X[:300] + rng.normal(0, 0.03, (300, dim))  # close pairs
+    for got, want in zip(neighbour_sets(X, dim), brute_force(X)):
+        np.testing.assert_array_equal(got, want)

@@ -1,0 +1,68 @@
+"""Scene files: defaults, shipped scenes, and one-line SceneErrors naming the key."""
+
+import pytest
+
+from taichi_sph.scene import SceneError, list_scenes, load_scene, parse_override, parse_scene
+from taichi_sph.particles import fluid_positions
+
+
+def test_shipped_scenes_load_with_expected_sizes():
+    scenes = list_scenes()
+    for name in ("dam_break", "dam_break_2d", "still_water", "still_water_2d"):
+        assert name in scenes and scenes[name]
+    db3 = load_scene("dam_break")
+    assert db3.dim == 3 and db3.tank.size == (2.0, 1.2, 0.5)
+    assert 25_000 <= len(fluid_positions(db3)) <= 35_000
+    db2 = load_scene("dam_break_2d")
+    assert db2.blocks[0].max == (0.5, 1.0) and len(fluid_positions(db2)) == 5000
+    assert load_scene("still_water_2d").fluid_height == pytest.approx(0.5)
+
+
+def test_speed_of_sound_gives_about_one_percent_compression():
+    s = load_scene("dam_break_2d")
+    v_expected = (2 * 9.81 * 1.0) ** 0.5
+    assert (v_expected / s.speed_of_sound) ** 2 == pytest.approx(0.01, rel=1e-6)
+
+
+def test_overrides_reach_the_dataclass():
+    s = load_scene("dam_break_2d", {"particles.radius": 0.01, "solver": "pcisph", "pcisph.tolerance": 0.5})
+    assert s.particles.radius == 0.01 and s.solver == "pcisph" and s.pcisph.tolerance == 0.5
+    assert parse_override("time.cfl=0.3") == ("time.cfl", 0.3)
+    assert parse_override("physics.kernel=muller") == ("physics.kernel", "muller")
+
+
+BAD = [
+    ({"tank": {"colour": "blue"}}, "tank.colour"),
+    ({"tank": {"size": [1.0, 1.0, 1.0]}}, "tank.size"),
+    ({"tank": {"size": [-1.0, 1.0]}}, "tank.size"),
+    ({"particles": {"radius": -0.01}}, "particles.radius"),
+    ({"particles": {"radius": 0}}, "particles.radius"),
+    ({"particles": {"radius": "big"}}, "particles.radius"),
+    ({"block": [{"min": [0.0, 0.0], "max": [3.0, 1.0]}]}, "block[0]"),
+    ({"block": [{"min": [0.0, 0.0, 0.0], "max": [0.5, 1.0, 0.5]}]}, "block[0].min"),
+    ({"physics": {"kernel": "gauss"}}, "physics.kernel"),
+    ({"time": {"cfl": 1.5}}, "time.cfl"),
+    ({"pcisph": {"min_iterations": 5, "max_iterations": 3}}, "pcisph.min_iterations"),
+    ({"dim": 4}, "dim"),
+    ({"solver": "sph"}, "solver"),
+    ({"wibble": 1}, "wibble"),
+]
+
+
+@pytest.mark.parametrize("data,key", BAD, ids=[k for _, k in BAD])
+def test_bad_scenes_raise_one_line_scene_error(data, key):
+    with pytest.raises(SceneError) as exc:
+        parse_scene({"dim": 2, **data}, "bad", "bad.toml")
+    msg = str(exc.value)
+    assert key in msg and "\n" not in msg
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(SceneError, match="no such scene"):
+        load_scene("no_such_scene")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("dim = = 2\n")
+    with pytest.raises(SceneError, match="TOML syntax"):
+        load_scene(str(bad))
+    with pytest.raises(SceneError, match="unknown section"):
+        load_scene("dam_break_2d", {"nope.key": 1})

@@ -1,0 +1,72 @@
+"""Still water stays still and matches hydrostatics p(y) = rho0 g (H - y), for both
+solvers, with boundary particles (Akinci et al. 2012)."""
+
+import numpy as np
+import pytest
+
+from taichi_sph.validation import hydrostatic_fit
+
+from helpers import run_scene
+
+SETTLE_S = 1.0  # s of simulated time before measuring
+
+
+class Record:
+    def __init__(self):
+        self.max_err_mean = []
+
+    def __call__(self, sim):
+        if sim.t > 0.5 * SETTLE_S:
+            last = sim.metrics.last
+            self.max_err_mean.append(last.density_error_avg)
+
+
+@pytest.fixture(scope="module", params=["wcsph", "pcisph"])
+def settled(request):
+    rec = Record()
+    sim = run_scene("still_water_2d", request.param, SETTLE_S, on_step=rec)
+    return sim, rec
+
+
+def test_no_particle_leaves_and_mass_is_conserved(settled):
+    sim, _ = settled
+    x = sim.state.fluid("x")
+    size = np.asarray(sim.scene.tank.size)
+    assert np.all(x >= 0) and np.all(x <= size)
+    m = sim.state.fluid("m")
+    assert len(m) == sim.state.n_fluid and np.all(m == m[0])
+
+
+def test_kinetic_energy_small(settled):
+    sim, _ = settled
+    mass = sim.state.n_fluid * float(sim.state.fluid("m")[0])
+    potential_scale = mass * 9.81 * sim.scene.fluid_height / 2  # J (per m in 2D)
+    assert sim.kinetic_energy() < 1e-3 * potential_scale
+
+
+def test_density_error_within_bounds(settled):
+    sim, rec = settled
+    errors = np.asarray(rec.max_err_mean)
+    if sim.solver_name == "wcsph":
+        assert errors.max() <= 0.015  # mean compression, every step after settling
+    else:
+        tol = sim.scene.pcisph.tolerance / 100
+        # the density pass at the start of a step sees what the last iteration predicted,
+        # plus the last pressure update: a small margin over the tolerance
+        assert np.mean(errors) <= 2 * tol and errors.max() <= 5 * tol
+
+
+def test_bottom_pressure_is_hydrostatic(settled):
+    sim, _ = settled
+    x, p = sim.state.fluid("x"), sim.state.fluid("p")
+    depth = sim.state.n_fluid * (2 * sim.scene.particles.radius) ** 2 / sim.scene.tank.size[0]
+    support = sim.solver.support
+    fit = hydrostatic_fit(x[:, 1], p, 1000.0, 9.81, depth, skin=support, floor=support)
+    assert abs(fit.bottom_error) < 0.05, fit
+    assert abs(fit.slope_error) < 0.05, fit
+    # the row on the floor, whose kernel the wall cuts, within 25 % (PCISPH mirrors the
+    # wall pressure and gets it within 5 %)
+    row = x[:, 1] < 2 * sim.scene.particles.radius
+    exact = 1000.0 * 9.81 * (depth - x[row, 1])
+    bound = 0.05 if sim.solver.mirror_wall_pressure else 0.25
+    assert abs(p[row].mean() / exact.mean() - 1) < bound
