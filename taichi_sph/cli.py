@@ -161,7 +161,7 @@ def run_headless(sim, scene, out: Path, progress: bool, arch: str) -> int:
 def _progress_bar(total: float):
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="s", unit_scale=False, bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}{postfix}]")
+    return tqdm(total=total, unit="s", unit_scale=False, mininterval=1.0, bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}{postfix}]")
 
 
 def _update_bar(bar, sim) -> None:
