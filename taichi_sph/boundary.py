@@ -2,6 +2,7 @@
 
 Both kinds share one interface: ``positions()`` gives the boundary particles to add
 to the state (none for planes), ``prepare(solver)`` runs once before the first step,
+``extrapolate_pressure`` sets the wall pressure before each pressure-acceleration pass,
 and ``collide(x, v)`` is a ``ti.func`` applied after each position update (a no-op for
 boundary particles, so a scene with particle walls pays nothing for it).
 """
@@ -9,7 +10,6 @@ boundary particles, so a scene with particle walls pays nothing for it).
 import numpy as np
 import taichi as ti
 
-from .particles import block_lattice
 
 
 def _axis_points(length: float, spacing: float, layers: int) -> tuple[np.ndarray, float]:
@@ -29,6 +29,10 @@ class ParticleWalls:
     that of the interior. ``akinci`` uses V_b = 1 / sum_k W_bk over boundary neighbours
     (eq. 4), meant for walls sampled as a thin sheet: on this lattice it over-weights
     the wall (+7.5 % density next to a wall in 2D at support 4r, measured).
+
+    Wall pressure p_b is extrapolated from the fluid around b with the hydrostatic
+    correction (Adami, Hu & Adams 2012, eq. 27), so the fluid row on a wall carries the
+    pressure of the fluid above it.
     """
 
     def __init__(self, scene):
@@ -42,32 +46,53 @@ class ParticleWalls:
     def positions(self) -> np.ndarray:
         return self._x
 
+    def bind(self, solver) -> None:
+        self.solver = solver
+
     def prepare(self, solver) -> None:
-        s = solver.state
         if self.scene.tank.volume == "akinci":
-            self._volumes(s.x, s.m, s.n_fluid, s.n, solver.rho0)
+            self._akinci_volumes()
         else:
-            self._lattice_volumes(s.m, s.n_fluid, s.n, s.m[0])  # Psi_b = the fluid mass
+            self._lattice_volumes(float(solver.state.m[0]))  # Psi_b = the fluid mass
 
     @ti.kernel
-    def _lattice_volumes(self, m: ti.template(), n_fluid: ti.i32, n: ti.i32, psi: float):
-        for b in range(n_fluid, n):
-            m[b] = psi
+    def _lattice_volumes(self, psi: float):
+        for b in range(self.solver.n_fluid, self.solver.state.n):
+            self.solver.state.m[b] = psi
 
     @ti.kernel
-    def _volumes(self, x: ti.template(), m: ti.template(), n_fluid: ti.i32, n: ti.i32, rho0: float):
-        for b in range(n_fluid, n):
-            acc = ti.Vector([self.solver_W.value(0.0)])
-            self.solver_grid.for_each_neighbor(b, x, self._visit_volume, acc)
-            m[b] = rho0 / acc[0]
+    def _akinci_volumes(self):
+        s = self.solver.state
+        for b in range(self.solver.n_fluid, s.n):
+            acc = ti.Vector([self.solver.W.value(0.0)])
+            self.solver.grid.for_each_neighbor(b, s.x, self._visit_volume, acc)
+            s.m[b] = self.solver.rho0 / acc[0]
 
     @ti.func
     def _visit_volume(self, i, j, r_ij, acc: ti.template()):
-        if j >= self.n_fluid:
-            acc[0] += self.solver_W.value(r_ij.norm())
+        if j >= self.solver.n_fluid:
+            acc[0] += self.solver.W.value(r_ij.norm())
 
-    def bind(self, grid, W, n_fluid: int) -> None:
-        self.solver_grid, self.solver_W, self.n_fluid = grid, W, n_fluid
+    @ti.kernel
+    def extrapolate_pressure(self, g_scale: float):
+        """p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, >= 0."""
+        s = self.solver.state
+        for b in range(self.solver.n_fluid, s.n):
+            acc = ti.Vector([0.0, 0.0, 0.0, g_scale])
+            self.solver.grid.for_each_neighbor(b, s.x, self._visit_pressure, acc)
+            p = 0.0
+            if acc[1] > 0:
+                p = ti.max((acc[0] + acc[2]) / acc[1], 0.0)
+            s.p[b] = p
+
+    @ti.func
+    def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
+        if j < self.solver.n_fluid:
+            s = self.solver.state
+            w = self.solver.W.value(r_ij.norm())
+            acc[0] += s.p[j] * w
+            acc[1] += w
+            acc[2] += acc[3] * s.rho[j] * self.solver.gravity.dot(r_ij) * w
 
     @ti.func
     def collide(self, x, v):
@@ -89,7 +114,10 @@ class PlaneWalls:
     def positions(self) -> np.ndarray:
         return np.zeros((0, self.dim))
 
-    def bind(self, grid, W, n_fluid: int) -> None:
+    def bind(self, solver) -> None:
+        pass
+
+    def extrapolate_pressure(self, g_scale: float) -> None:
         pass
 
     def prepare(self, solver) -> None:
@@ -116,4 +144,4 @@ def make_boundary(scene):
     return BOUNDARIES[scene.tank.boundary](scene)
 
 
-__all__ = ["BOUNDARIES", "make_boundary", "block_lattice"]
+__all__ = ["BOUNDARIES", "make_boundary"]

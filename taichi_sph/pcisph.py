@@ -20,7 +20,6 @@ from .solver import Solver
 class PCISPH(Solver):
     name = "pcisph"
     uses_sound_speed = False  # the step is bounded by velocity and force only
-    mirror_wall_pressure = True  # stable under the iteration, and right at the wall
 
     def __init__(self, scene, state, boundary, deterministic: bool = True):
         super().__init__(scene, state, boundary, deterministic)

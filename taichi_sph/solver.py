@@ -46,10 +46,6 @@ class Diverged(RuntimeError):
 class Solver:
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound
-    # Wall pressure mirroring makes the fluid row on a wall carry the right pressure
-    # (still water, PCISPH: +2.6 % instead of +19 %) but makes WCSPH gain energy there
-    # (kinetic energy x100 in 1.5 s of still water, measured), so each solver chooses.
-    mirror_wall_pressure = False
 
     def __init__(self, scene, state: ParticleState, boundary, deterministic: bool = True):
         self.scene, self.state, self.boundary = scene, state, boundary
@@ -70,7 +66,8 @@ class Solver:
         self.artificial = scene.physics.viscosity_model == "artificial"
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
-        boundary.bind(self.grid, self.W, self.n_fluid)
+        self.gravity_scale = 1.0
+        boundary.bind(self)
 
     def prepare(self) -> None:
         """Once before the first step: boundary volumes on the initial grid."""
@@ -157,11 +154,15 @@ class Solver:
         for d in ti.static(range(self.dim)):
             acc[3 + d] += a[d]
 
+    def pressure_accel(self, x) -> None:
+        """a_p from state.p at positions x, walls included: a boundary neighbour b acts
+        like fluid of mass Psi_b, density rho0 and its extrapolated pressure p_b
+        (Akinci et al. 2012, eq. 10 with p_b from Adami et al. 2012)."""
+        self.boundary.extrapolate_pressure(self.gravity_scale)
+        self._pressure_accel(x)
+
     @ti.kernel
-    def pressure_accel(self, x: ti.template()):
-        """a_p from state.p at positions x. A boundary neighbour b adds -Psi_b p_i/rho_i^2
-        grad W_ib (Akinci et al. 2012, eq. 10), twice that where the solver mirrors the
-        pressure (p_b = p_i, rho_b = rho_i); see ``mirror_wall_pressure``."""
+    def _pressure_accel(self, x: ti.template()):
         for i in range(self.n_fluid):
             acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
             self.grid.for_each_neighbor(i, x, self._visit_pressure, acc)
@@ -170,7 +171,7 @@ class Solver:
 
     @ti.func
     def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
-        pj_rho2 = acc[0] if ti.static(self.mirror_wall_pressure) else 0.0
+        pj_rho2 = self.state.p[j] / (self.rho0 * self.rho0)
         if j < self.n_fluid:
             pj_rho2 = self._p_over_rho2(j)
         a = terms.pressure_term(self.W, self.state.m[j], acc[0], pj_rho2, r_ij)

@@ -64,9 +64,7 @@ def test_bottom_pressure_is_hydrostatic(settled):
     fit = hydrostatic_fit(x[:, 1], p, 1000.0, 9.81, depth, skin=support, floor=support)
     assert abs(fit.bottom_error) < 0.05, fit
     assert abs(fit.slope_error) < 0.05, fit
-    # the row on the floor, whose kernel the wall cuts, within 25 % (PCISPH mirrors the
-    # wall pressure and gets it within 5 %)
+    # the row on the floor, whose kernel the wall cuts, carries the pressure above it
     row = x[:, 1] < 2 * sim.scene.particles.radius
     exact = 1000.0 * 9.81 * (depth - x[row, 1])
-    bound = 0.05 if sim.solver.mirror_wall_pressure else 0.25
-    assert abs(p[row].mean() / exact.mean() - 1) < bound
+    assert abs(p[row].mean() / exact.mean() - 1) < 0.05
