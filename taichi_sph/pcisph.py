@@ -47,16 +47,16 @@ class PCISPH(Solver):
         use_max = self.params.error_measure == "max"
         delta = self.delta(dt)
         if self.params.warm_start:
-            self.pressure_accel(self.state.x)
+            self.boundary.extrapolate_pressure(self.gravity_scale)
         else:
             self.reset_pressure()
+        self.pressure_accel_and_predict(dt)
         iterations, error = 0, math.inf
         while (error > tol or iterations < self.params.min_iterations) and iterations < self.params.max_iterations:
-            self.predict(dt)
-            self.compute_density(self.x_pred, self.rho_pred)
-            err_mean, err_max = self.correct_pressure(delta)
-            error = err_max if use_max else err_mean / max(self.n_fluid, 1)
-            self.pressure_accel(self.state.x)
+            err_sum, err_max = self.density_and_correct(delta)
+            error = err_max if use_max else err_sum / max(self.n_fluid, 1)
+            self.boundary.extrapolate_pressure(self.gravity_scale)
+            self.pressure_accel_and_predict(dt)
             iterations += 1
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
@@ -67,23 +67,29 @@ class PCISPH(Solver):
 
     @ti.kernel
     def reset_pressure(self):
-        for i in range(self.n_fluid):
+        for i in range(self.state.n):  # walls too: the first prediction has no pressure at all
             self.state.p[i] = 0.0
-            self.a_p[i] = ti.Vector.zero(float, self.dim)
 
     @ti.kernel
-    def predict(self, dt: float):
+    def pressure_accel_and_predict(self, dt: float):
+        """a_p from the current pressure, then v* = v + dt (a + a_p), x* = x + dt v*."""
         s = self.state
         for i in range(self.n_fluid):
-            v = s.v[i] + dt * (s.a[i] + self.a_p[i])
+            a_p = self.pressure_accel_at(i, s.x)
+            self.a_p[i] = a_p
+            v = s.v[i] + dt * (s.a[i] + a_p)
             x, _ = self.boundary.collide(s.x[i] + dt * v, v)
             self.x_pred[i] = x
 
     @ti.kernel
-    def correct_pressure(self, delta: float) -> ti.types.vector(2, float):
+    def density_and_correct(self, delta: float) -> ti.types.vector(2, float):
+        """rho* at x* by the shared density pass, then p += delta (rho* - rho0) (eq. 9);
+        returns the sum and max over fluid of max(rho*/rho0 - 1, 0)."""
         err_sum, err_max = 0.0, 0.0
         for i in range(self.n_fluid):
-            rho_err = self.rho_pred[i] - self.rho0
+            rho_pred, _ = self.density_at(i, self.x_pred)
+            self.rho_pred[i] = rho_pred
+            rho_err = rho_pred - self.rho0
             p = self.state.p[i] + delta * rho_err
             if ti.static(self.clamp):
                 p = ti.max(p, 0.0)

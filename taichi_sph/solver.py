@@ -1,8 +1,10 @@
 """The SPH time step, written once; pressure solvers override ``solve_pressure``.
 
-``step(dt)``: rebuild grid -> density -> non-pressure acceleration (gravity, viscosity)
--> ``solve_pressure(dt)`` -> symplectic Euler -> walls -> one reduction for statistics
-and the health check. The time step is the MIN of the CFL, force and viscous bounds
+``step(dt)``: rebuild grid and neighbour lists -> density -> non-pressure acceleration
+(gravity, viscosity) -> ``solve_pressure(dt)`` -> symplectic Euler and walls, fused with
+one reduction for statistics and the health check. Each pass body is a per-particle
+``ti.func`` (``density_at``, ``pressure_accel_at``) so a solver can fuse passes that
+only read what the previous one wrote. The time step is the MIN of the CFL, force and viscous bounds
 (Becker & Teschner 2007, eqs. 12-13; Monaghan 1992) times the scene's CFL number.
 """
 
@@ -12,7 +14,7 @@ from dataclasses import dataclass
 import taichi as ti
 
 from . import terms
-from .grid import HashGrid
+from .grid import HashGrid, list_capacity
 from .particles import ParticleState
 from .smoothing import make_kernel
 
@@ -57,7 +59,8 @@ class Solver:
         self.volume0 = (2.0 * self.radius) ** self.dim  # m^dim, V0 = (2r)^dim
         self.c = scene.speed_of_sound
         self.W = make_kernel(scene.physics.kernel, self.support, self.dim)
-        self.grid = HashGrid(state.n, self.dim, self.support, deterministic)
+        slots = list_capacity(self.dim, scene.particles.support_factor / 2.0)
+        self.grid = HashGrid(state.n, self.dim, self.support, deterministic, slots)
         self.n_fluid = state.n_fluid
         self.gravity = ti.Vector(list(scene.gravity))
         self.viscosity = scene.physics.viscosity  # may change at run time (kernel argument)
@@ -84,8 +87,7 @@ class Solver:
         self.compute_density(s.x, s.rho)
         self.nonpressure_accel(self.viscosity, self.boundary_viscosity, self.gravity_scale)
         self.solve_pressure(dt)
-        self.integrate(dt)
-        return self.statistics()
+        return self.integrate(dt)
 
     def solve_pressure(self, dt: float) -> None:
         raise NotImplementedError
@@ -117,10 +119,22 @@ class Solver:
     @ti.kernel
     def compute_density(self, x: ti.template(), rho: ti.template()):
         for i in range(self.n_fluid):
-            acc = ti.Vector([self.state.m[i] * self.W.value(0.0), 0.0])
-            self.grid.for_each_neighbor(i, x, self._visit_density, acc)
-            rho[i] = acc[0]
-            self.state.n_neighbors[i] = ti.cast(acc[1], ti.i32)
+            rho_i, n_nb = self.density_at(i, x)
+            rho[i] = rho_i
+            self.state.n_neighbors[i] = n_nb
+            self._after_density(i)
+
+    @ti.func
+    def density_at(self, i, x: ti.template()):
+        """(rho_i at positions x, number of fluid neighbours)."""
+        acc = ti.Vector([self.state.m[i] * self.W.value(0.0), 0.0])
+        self.grid.for_each_neighbor(i, x, self._visit_density, acc)
+        return acc[0], ti.cast(acc[1], ti.i32)
+
+    @ti.func
+    def _after_density(self, i):
+        """Per-particle work fused into the density pass (WCSPH: its equation of state)."""
+        pass
 
     @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):
@@ -164,10 +178,16 @@ class Solver:
     @ti.kernel
     def _pressure_accel(self, x: ti.template()):
         for i in range(self.n_fluid):
-            acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
-            self.grid.for_each_neighbor(i, x, self._visit_pressure, acc)
-            for d in ti.static(range(self.dim)):
-                self.a_p[i][d] = acc[1 + d]
+            self.a_p[i] = self.pressure_accel_at(i, x)
+
+    @ti.func
+    def pressure_accel_at(self, i, x: ti.template()):
+        acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
+        self.grid.for_each_neighbor(i, x, self._visit_pressure, acc)
+        a = ti.Vector.zero(float, self.dim)
+        for d in ti.static(range(self.dim)):
+            a[d] = acc[1 + d]
+        return a
 
     @ti.func
     def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
@@ -184,22 +204,18 @@ class Solver:
         return self.state.p[j] / (self.state.rho[j] * self.state.rho[j])
 
     @ti.kernel
-    def integrate(self, dt: float):
-        """Symplectic Euler: v += dt a, then x += dt v (K19 sec. 3.3)."""
-        s = self.state
-        for i in range(self.n_fluid):
-            v = s.v[i] + dt * (s.a[i] + self.a_p[i])
-            x = s.x[i] + dt * v
-            s.x[i], s.v[i] = self.boundary.collide(x, v)
-
-    @ti.kernel
-    def _reduce(self) -> ti.types.vector(6, float):
+    def _integrate_and_reduce(self, dt: float) -> ti.types.vector(6, float):
+        """Symplectic Euler, v += dt a then x += dt v (K19 sec. 3.3), fused with the one
+        reduction that feeds the time step and the health check."""
         s = self.state
         v_max, a_max, err_sum, err_max, bad, outside = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         margin = self.support
         for i in range(self.n_fluid):
-            v2 = s.v[i].norm_sqr()
-            a2 = (s.a[i] + self.a_p[i]).norm_sqr()
+            a = s.a[i] + self.a_p[i]
+            v = s.v[i] + dt * a
+            x, v = self.boundary.collide(s.x[i] + dt * v, v)
+            s.x[i], s.v[i] = x, v
+            v2, a2 = v.norm_sqr(), a.norm_sqr()
             if not (ti.math.isinf(v2) or ti.math.isnan(v2) or ti.math.isnan(a2) or ti.math.isinf(a2)):
                 ti.atomic_max(v_max, v2)
                 ti.atomic_max(a_max, a2)
@@ -209,11 +225,11 @@ class Solver:
             err_sum += err
             ti.atomic_max(err_max, err)
             for d in ti.static(range(self.dim)):
-                if not (-margin <= s.x[i][d] <= self.tank[d] + margin):
+                if not (-margin <= x[d] <= self.tank[d] + margin):
                     outside += 1.0
         return ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside])
 
-    def statistics(self) -> StepStats:
-        v_max, a_max, err_sum, err_max, bad, outside = (float(c) for c in self._reduce())
+    def integrate(self, dt: float) -> StepStats:
+        v_max, a_max, err_sum, err_max, bad, outside = (float(c) for c in self._integrate_and_reduce(dt))
         n = max(self.n_fluid, 1)
         return StepStats(v_max, a_max, err_sum / n, err_max, int(bad), int(outside))

@@ -41,14 +41,13 @@ class WCSPH(Solver):
         self.clamp = w.clamp_pressure
 
     def solve_pressure(self, dt: float) -> None:
-        self.equation_of_state()
+        """The equation of state already ran inside the density pass (``_after_density``)."""
         self.pressure_accel(self.state.x)
 
-    @ti.kernel
-    def equation_of_state(self):
+    @ti.func
+    def _after_density(self, i):
         s = self.state
-        for i in range(self.n_fluid):
-            p = self.eos(s.rho[i], self.rho0, self.eos_stiffness, self.gamma)
-            if ti.static(self.clamp):
-                p = ti.max(p, 0.0)
-            s.p[i] = p
+        p = self.eos(s.rho[i], self.rho0, self.eos_stiffness, self.gamma)
+        if ti.static(self.clamp):
+            p = ti.max(p, 0.0)
+        s.p[i] = p
