@@ -65,7 +65,7 @@ class ParticleWalls:
         s = self.solver.state
         for b in range(self.solver.n_fluid, s.n):
             acc = ti.Vector([self.solver.W.value(0.0)])
-            self.solver.grid.for_each_neighbor(b, s.x, self._visit_volume, acc)
+            self.solver.grid.scan_cells(b, s.x, self._visit_volume, acc)  # walls' lists hold fluid only
             s.m[b] = self.solver.rho0 / acc[0]
 
     @ti.func

@@ -1,10 +1,13 @@
 """Hashed uniform grid rebuilt each step by a counting sort, and the ONE neighbour loop.
 
 Cells have the support radius as edge, so neighbours of a particle lie in the 3^dim
-cells around its own. A cell maps to one of ``table_size`` slots by a spatial hash
-(Teschner et al. 2003, "Optimized spatial hashing"); the table is sized from the
-particle count. Particles of two cells that share a slot are told apart by the cell
-coordinates stored per particle, so no neighbour is visited twice.
+cells around its own. A cell maps to one of ``table_size`` slots (twice the particle
+count, a power of two) by a spatial hash. With a known domain (the tank) the hash is
+the cell's index in a box around it, x fastest, modulo the table size: cells close in
+space get close slots, so particles reordered by slot are ordered in space
+(``compute_order``). Without one it is Teschner et al.'s (2003) prime XOR hash. Particles of
+two cells that share a slot are told apart by the cell coordinates stored per
+particle, so no neighbour is visited twice.
 
 After the sort, each particle's neighbours within the support are written once into a
 list of ``max_neighbors`` slots, so every later pass of the step (and each PCISPH
@@ -17,11 +20,38 @@ positions at the start of the step (Solenthaler & Pajarola 2009, sec. 3).
 """
 
 
+import math
+
 import numpy as np
 import taichi as ti
 
 SCAN_BLOCK = 1024
 HASH_PRIMES = (73856093, 19349663, 83492791)
+
+
+DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
+
+
+@ti.func
+def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.template(), n):
+    """dst[k] = sum of src[:k] for k <= n, parallel over blocks of SCAN_BLOCK; runs on
+    every backend (Taichi's PrefixSumExecutor does not run on the CPU)."""
+    n_blocks = (n + SCAN_BLOCK - 1) // SCAN_BLOCK
+    for b in range(n_blocks):
+        total = 0
+        for k in range(b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, n)):
+            dst[k] = total
+            total += src[k]
+        block_sum[b] = total
+    ti.loop_config(serialize=True)
+    for b in range(n_blocks):  # a few thousand block sums at most
+        if b == 0:
+            dst[n] = 0
+        running = dst[n]
+        dst[n] = running + block_sum[b]
+        block_sum[b] = running
+    for k in range(n):
+        dst[k] += block_sum[k // SCAN_BLOCK]
 
 
 def _next_pow2(n: int) -> int:
@@ -47,7 +77,9 @@ def list_capacity(dim: int, support_in_spacings: float) -> int:
 
 @ti.data_oriented
 class HashGrid:
-    def __init__(self, capacity: int, dim: int, support: float, deterministic: bool = True, max_neighbors: int = 32):
+    def __init__(
+        self, capacity: int, dim: int, support: float, deterministic: bool = True, max_neighbors: int = 32, domain=None
+    ):
         self.dim, self.capacity = dim, capacity
         self.cell_size = support
         self.h2 = support * support
@@ -65,6 +97,15 @@ class HashGrid:
         self.n_neighbors = ti.field(ti.i32, capacity)  # true count, may exceed max_neighbors
         self.neighbors = ti.field(ti.i32, (capacity, max_neighbors))
         self.most_neighbors = 0  # largest count at the last build
+        self.n_moving = ti.field(ti.i32, ())  # ids from here on are static (walls)
+        self.linear = domain is not None
+        if self.linear:
+            cells = [int(math.ceil(L / support)) + 2 * DOMAIN_MARGIN for L in domain]
+            self.strides = tuple(int(np.prod(cells[:d])) for d in range(dim))
+        self.flag = ti.field(ti.i32, capacity)
+        self.flag_start = ti.field(ti.i32, capacity + 1)
+        self.flag_block_sum = ti.field(ti.i32, max(1, -(-capacity // SCAN_BLOCK)))
+        self.order = ti.field(ti.i32, capacity)  # see compute_order()
 
     @ti.func
     def cell_of(self, x):
@@ -73,16 +114,29 @@ class HashGrid:
     @ti.func
     def hash(self, c):
         key = 0
-        for d in ti.static(range(self.dim)):
-            key ^= c[d] * HASH_PRIMES[d]
+        if ti.static(self.linear):
+            for d in ti.static(range(self.dim)):
+                key += (c[d] + DOMAIN_MARGIN) * self.strides[d]
+        else:
+            for d in ti.static(range(self.dim)):
+                key ^= c[d] * HASH_PRIMES[d]
         return key & (self.table_size - 1)
 
-    def build(self, x, n: int) -> None:
-        """Counting sort of particles 0..n-1 by the slot of their cell, then the lists."""
-        self.most_neighbors = int(self._build(x, n))
+    def build(self, x, n: int, n_moving: int | None = None) -> None:
+        """Counting sort of particles 0..n-1 by the slot of their cell, then the lists.
+
+        Particles from ``n_moving`` on are static (walls): they need only their moving
+        neighbours, so their lists are the moving particles' lists transposed, not a
+        second scan of the cells."""
+        n_moving = n if n_moving is None else n_moving
+        self.n_moving[None] = n_moving
+        self.last_n = n
+        self.most_neighbors = int(self._build(x, n, n_moving))
+        if n_moving < n:
+            self._transpose(x, n, n_moving)
 
     @ti.kernel
-    def _build(self, x: ti.template(), n: ti.i32) -> ti.i32:
+    def _build(self, x: ti.template(), n: ti.i32, n_moving: ti.i32) -> ti.i32:
         for s in self.count:
             self.count[s] = 0
         # Serialised on request: the within-slot rank then does not depend on thread
@@ -94,32 +148,55 @@ class HashGrid:
         else:
             for i in range(n):
                 self._count_one(x, i)
-        # exclusive prefix sum of count into start, parallel over blocks (runs on every backend)
-        for b in range(self.n_blocks):
-            total = 0
-            for k in range(SCAN_BLOCK):
-                s = b * SCAN_BLOCK + k
-                self.start[s] = total
-                total += self.count[s]
-            self.block_sum[b] = total
-        ti.loop_config(serialize=True)
-        for b in range(self.n_blocks):  # a few hundred block sums at most
-            if b == 0:
-                self.start[self.table_size] = 0
-            running = self.start[self.table_size]
-            self.start[self.table_size] = running + self.block_sum[b]
-            self.block_sum[b] = running
-        for s in range(self.table_size):
-            self.start[s] += self.block_sum[s // SCAN_BLOCK]
+        exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
         for i in range(n):
             self.sorted_id[self.start[self.slot[i]] + self.rank[i]] = i
         most = 0
         for i in range(n):
-            acc = ti.Vector([0, i])
-            self.scan_cells(i, x, self._visit_fill, acc)
-            self.n_neighbors[i] = acc[0]
-            ti.atomic_max(most, acc[0])
+            if i < n_moving:
+                acc = ti.Vector([0, i])
+                self.scan_cells(i, x, self._visit_fill, acc)
+                self.n_neighbors[i] = acc[0]
+                ti.atomic_max(most, acc[0])
+            else:
+                self.n_neighbors[i] = 0
         return most
+
+    @ti.kernel
+    def _transpose(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
+        for i in range(n_moving):
+            acc = ti.Vector([n_moving])
+            self.for_each_neighbor(i, x, self._visit_transpose, acc)
+        for b in range(n_moving, n):  # sort each short list: the order must not depend on threads
+            m = ti.min(self.n_neighbors[b], self.max_neighbors)
+            for k in range(1, m):
+                key = self.neighbors[b, k]
+                q = k - 1
+                while q >= 0 and self.neighbors[b, q] > key:
+                    self.neighbors[b, q + 1] = self.neighbors[b, q]
+                    q -= 1
+                self.neighbors[b, q + 1] = key
+
+    @ti.func
+    def _visit_transpose(self, i, j, r_ij, acc: ti.template()):
+        if j >= acc[0]:
+            k = ti.atomic_add(self.n_neighbors[j], 1)
+            if k < self.max_neighbors:
+                self.neighbors[j, k] = i
+
+    def compute_order(self, lo: int, hi: int) -> None:
+        """``order[k]``, k < hi - lo: the ids lo..hi-1 in slot order (at the last build)."""
+        self._order(lo, hi, self.last_n)
+
+    @ti.kernel
+    def _order(self, lo: ti.i32, hi: ti.i32, n: ti.i32):
+        for k in range(n):
+            j = self.sorted_id[k]
+            self.flag[k] = 1 if lo <= j < hi else 0
+        exclusive_scan(self.flag, self.flag_start, self.flag_block_sum, n)
+        for k in range(n):
+            if self.flag[k]:
+                self.order[self.flag_start[k]] = self.sorted_id[k] - lo
 
     @ti.func
     def _count_one(self, x: ti.template(), i):
@@ -146,7 +223,7 @@ class HashGrid:
                 j = self.neighbors[i, k]
                 visit(i, j, xi - x[j], acc)
         else:
-            self.scan_cells(i, x, visit, acc)
+            self.scan_cells(i, x, visit, acc)  # (a static i still visits moving j only)
 
     @ti.func
     def scan_cells(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
@@ -158,7 +235,7 @@ class HashGrid:
             s = self.hash(cc)
             for k in range(self.start[s], self.start[s + 1]):
                 j = self.sorted_id[k]
-                if j != i and all(self.cell[j] == cc):
-                    r_ij = xi - x[j]
-                    if r_ij.norm_sqr() < self.h2:
+                r_ij = xi - x[j]
+                if r_ij.norm_sqr() < self.h2 and j != i and all(self.cell[j] == cc):
+                    if i < self.n_moving[None] or j < self.n_moving[None]:
                         visit(i, j, r_ij, acc)

@@ -1,6 +1,8 @@
 """Particle state as struct-of-arrays Taichi fields, and the fluid lattice.
 
-Fluid particles occupy ids ``0 .. n_fluid-1``, boundary particles ``n_fluid .. n-1``.
+Fluid particles occupy slots ``0 .. n_fluid-1``, boundary particles ``n_fluid .. n-1``.
+Solvers may reorder particles within each range for memory locality; ``id`` follows
+each particle, and ``fluid(name)`` returns arrays in the original (id) order.
 For a boundary particle ``m`` holds Psi_b = rho0 V_b (Akinci et al. 2012, eq. 5) so the
 density sum ``rho_i = sum_j m_j W_ij`` is one formula for both kinds.
 No solver data lives here: methods keep their own fields.
@@ -46,12 +48,37 @@ class ParticleState:
         self.p = ti.field(float, n)  # Pa
         self.m = ti.field(float, n)  # kg (fluid) or Psi_b = rho0 V_b (boundary)
         self.n_neighbors = ti.field(ti.i32, n)  # fluid neighbours at the last density pass
+        self.id = ti.field(ti.i32, n)  # the particle's index when loaded
+        self.persistent = (self.x, self.v, self.p, self.m, self.id)  # what a reorder must carry
+        self._tmp_vector = ti.Vector.field(dim, float, n)  # scratch for reorder()
+        self._tmp_float = ti.field(float, n)
+        self._tmp_int = ti.field(ti.i32, n)
 
     def load(self, x: np.ndarray, v: np.ndarray, m: np.ndarray) -> None:
         self.x.from_numpy(x.astype(np.float32))
         self.v.from_numpy(v.astype(np.float32))
         self.m.from_numpy(m.astype(np.float32))
+        self.id.from_numpy(np.arange(self.n, dtype=np.int32))
 
     def fluid(self, name: str) -> np.ndarray:
-        """A copy of one field for the fluid particles only."""
-        return getattr(self, name).to_numpy()[: self.n_fluid]
+        """A copy of one field for the fluid particles only, in id order."""
+        values = getattr(self, name).to_numpy()[: self.n_fluid]
+        out = np.empty_like(values)
+        out[self.id.to_numpy()[: self.n_fluid]] = values
+        return out
+
+    def reorder(self, order, lo: int, count: int) -> None:
+        """Move particle lo + order[k] to slot lo + k, for k < count, in every persistent field."""
+        for f in self.persistent:
+            if isinstance(f, ti.MatrixField):
+                tmp = self._tmp_vector
+            else:
+                tmp = self._tmp_int if f.dtype == ti.i32 else self._tmp_float
+            self._gather(f, tmp, order, lo, count)
+
+    @ti.kernel
+    def _gather(self, f: ti.template(), tmp: ti.template(), order: ti.template(), lo: ti.i32, count: ti.i32):
+        for k in range(count):
+            tmp[k] = f[lo + order[k]]
+        for k in range(count):
+            f[lo + k] = tmp[k]

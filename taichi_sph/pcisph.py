@@ -28,13 +28,16 @@ class PCISPH(Solver):
         n = max(state.n, 1)
         self.x_pred = ti.Vector.field(self.dim, float, n)
         self.rho_pred = ti.field(float, n)
-        self.x_pred.copy_from(state.x)  # boundary particles never move
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
         self.last_iterations = 0
         self.last_error = 0.0
         self.last_converged = True
+
+    def prepare(self) -> None:
+        super().prepare()
+        self.x_pred.copy_from(self.state.x)  # walls never move: their predicted positions hold
 
     def delta(self, dt: float) -> float:
         """delta = -1 / (beta (-sum grad W . sum grad W - sum grad W . grad W)),

@@ -18,6 +18,7 @@ from .grid import HashGrid, list_capacity
 from .particles import ParticleState
 from .smoothing import make_kernel
 
+REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
 STAT_FIELDS = ("v_max", "a_max", "err_sum", "err_max", "non_finite", "outside")
 
 
@@ -60,7 +61,8 @@ class Solver:
         self.c = scene.speed_of_sound
         self.W = make_kernel(scene.physics.kernel, self.support, self.dim)
         slots = list_capacity(self.dim, scene.particles.support_factor / 2.0)
-        self.grid = HashGrid(state.n, self.dim, self.support, deterministic, slots)
+        self.grid = HashGrid(state.n, self.dim, self.support, deterministic, slots, domain=scene.tank.size)
+        self.steps_since_reorder = 0
         self.n_fluid = state.n_fluid
         self.gravity = ti.Vector(list(scene.gravity))
         self.viscosity = scene.physics.viscosity  # may change at run time (kernel argument)
@@ -74,7 +76,11 @@ class Solver:
 
     def prepare(self) -> None:
         """Once before the first step: boundary volumes on the initial grid."""
-        self.grid.build(self.state.x, self.state.n)
+        s = self.state
+        self.grid.build(s.x, s.n, self.n_fluid)
+        self._reorder(self.n_fluid, s.n)  # walls never move: put them in space order once
+        self._reorder(0, self.n_fluid)
+        self.grid.build(s.x, s.n, self.n_fluid)
         self.boundary.prepare(self)
         self.compute_density(self.state.x, self.state.rho)  # rho, neighbour counts at t = 0
 
@@ -83,7 +89,10 @@ class Solver:
         """Advance from time t by dt."""
         s = self.state
         self.gravity_scale = self.gravity_ramp(t)
-        self.grid.build(s.x, s.n)
+        self.steps_since_reorder += 1
+        if self.steps_since_reorder >= REORDER_EVERY:  # by the last step's sort: close enough
+            self._reorder(0, self.n_fluid)
+        self.grid.build(s.x, s.n, self.n_fluid)
         self.compute_density(s.x, s.rho)
         self.nonpressure_accel(self.viscosity, self.boundary_viscosity, self.gravity_scale)
         self.solve_pressure(dt)
@@ -91,6 +100,13 @@ class Solver:
 
     def solve_pressure(self, dt: float) -> None:
         raise NotImplementedError
+
+    def _reorder(self, lo: int, hi: int) -> None:
+        """Put particles lo..hi-1 in the grid's slot order, i.e. in space order, so that
+        neighbours sit close in memory."""
+        self.grid.compute_order(lo, hi)
+        self.state.reorder(self.grid.order, lo, hi - lo)
+        self.steps_since_reorder = 0
 
     def gravity_ramp(self, t: float) -> float:
         """0.5 (sin((t / t_ramp - 0.5) pi) + 1) for t < t_ramp, else 1 (Adami et al. 2012,

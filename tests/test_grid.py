@@ -9,11 +9,11 @@ from taichi_sph.grid import HashGrid
 SUPPORT = 0.1  # m
 
 
-def neighbour_sets(X: np.ndarray, dim: int):
+def neighbour_sets(X: np.ndarray, dim: int, n_moving: int | None = None, slots: int = 32):
     n = len(X)
     x = ti.Vector.field(dim, ti.f32, n)
     x.from_numpy(X.astype(np.float32))
-    grid = HashGrid(n, dim, SUPPORT)
+    grid = HashGrid(n, dim, SUPPORT, max_neighbors=slots)
     count = ti.field(ti.i32, n)
     id_sum = ti.field(ti.i64, n)
     id_sq = ti.field(ti.i64, n)
@@ -31,15 +31,17 @@ def neighbour_sets(X: np.ndarray, dim: int):
             grid.for_each_neighbor(i, x, visit, acc)
             count[i], id_sum[i], id_sq[i] = acc[0], acc[1], acc[2]
 
-    grid.build(x, n)
+    grid.build(x, n, n_moving)
     run()
     return count.to_numpy(), id_sum.to_numpy(), id_sq.to_numpy()
 
 
-def brute_force(X: np.ndarray):
+def brute_force(X: np.ndarray, n_moving: int | None = None):
     X32 = X.astype(np.float32)
     d2 = ((X32[:, None, :] - X32[None, :, :]) ** 2).sum(-1)
     m = (d2 < np.float32(SUPPORT * SUPPORT)) & ~np.eye(len(X), dtype=bool)
+    if n_moving is not None:  # static particles list only their moving neighbours
+        m[n_moving:, n_moving:] = False
     ids = np.arange(len(X), dtype=np.int64)
     return m.sum(1), (m * ids).sum(1), (m * ids * ids).sum(1)
 
@@ -62,4 +64,14 @@ def test_hash_collisions_are_not_double_counted(dim):
     X = rng.uniform(-5.0, 5.0, (600, dim))
     X[300:] = X[:300] + rng.normal(0, 0.03, (300, dim))  # close pairs
     for got, want in zip(neighbour_sets(X, dim), brute_force(X)):
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("slots", [8, 512])  # lists overflowing (cell scans) and not
+@pytest.mark.parametrize("dim", [2, 3])
+def test_static_particles_list_their_moving_neighbours(dim, slots):
+    rng = np.random.default_rng(20 + dim)
+    X = rng.uniform(0.0, 0.4, (1500, dim))
+    X[1000:1040] = X[1000]  # a crowded static spot: more neighbours than list slots
+    for got, want in zip(neighbour_sets(X, dim, 1000, slots), brute_force(X, n_moving=1000)):
         np.testing.assert_array_equal(got, want)
