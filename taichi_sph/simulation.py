@@ -34,6 +34,7 @@ class Metrics:
     nonconverged: int = 0
     nonconverged_run: int = 0  # consecutive, for the health check
     wall_s: float = 0.0
+    first_step_s: float = 0.0  # wall time of the first step, which compiles the kernels
     last: StepStats | None = None
     front: list = field(default_factory=list)
 
@@ -81,7 +82,10 @@ class Simulation:
         dt = self.dt
         start = time.perf_counter()
         stats = self.solver.step(dt, self.t)
-        self.metrics.wall_s += time.perf_counter() - start
+        elapsed = time.perf_counter() - start
+        self.metrics.wall_s += elapsed
+        if not self.metrics.steps:
+            self.metrics.first_step_s = elapsed
         self.t += dt
         self._record(stats, dt)
         reason = self.check_health(stats)
@@ -160,6 +164,7 @@ class Simulation:
     def summary(self) -> dict:
         m, s = self.metrics, self.state
         steps = max(m.steps, 1)
+        timed_steps, timed_s = (m.steps - 1, m.wall_s - m.first_step_s) if m.steps > 1 else (m.steps, m.wall_s)
         out = {
             "scene": self.scene.name,
             "solver": self.solver_name,
@@ -171,8 +176,9 @@ class Simulation:
             "steps": m.steps,
             "sim_time": self.t,
             "wall_s": m.wall_s,
-            "steps_per_s": m.steps / m.wall_s if m.wall_s else 0.0,
-            "particle_steps_per_s": m.steps * s.n_fluid / m.wall_s if m.wall_s else 0.0,
+            "first_step_s": m.first_step_s,
+            "steps_per_s": timed_steps / timed_s if timed_s > 0 else 0.0,  # first step (compiling) left out
+            "particle_steps_per_s": timed_steps * s.n_fluid / timed_s if timed_s > 0 else 0.0,
             "dt_min": m.dt_min if m.steps else 0.0,
             "dt_max": m.dt_max,
             "dt_mean": m.dt_sum / steps,
