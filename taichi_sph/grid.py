@@ -228,14 +228,47 @@ class HashGrid:
     @ti.func
     def scan_cells(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
         """Call ``visit(i, j, r_ij, acc)`` for every j != i with |x_i - x_j| < support."""
+        if ti.static(self.linear):
+            self._scan_rows(i, x, visit, acc)
+        else:
+            xi = x[i]
+            c = self.cell_of(xi)
+            for offset in ti.grouped(ti.ndrange(*((-1, 2),) * self.dim)):
+                cc = c + offset
+                s = self.hash(cc)
+                self._scan_slots(i, xi, x, s, s + 1, cc, cc, visit, acc)
+
+    @ti.func
+    def _scan_rows(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
+        """With the linear hash, the three cells of a row along x have consecutive slots:
+        one range of the sorted ids covers them (unless the row wraps the table)."""
         xi = x[i]
         c = self.cell_of(xi)
-        for offset in ti.grouped(ti.ndrange(*((-1, 2),) * self.dim)):
-            cc = c + offset
-            s = self.hash(cc)
-            for k in range(self.start[s], self.start[s + 1]):
-                j = self.sorted_id[k]
-                r_ij = xi - x[j]
-                if r_ij.norm_sqr() < self.h2 and j != i and all(self.cell[j] == cc):
+        for offset in ti.grouped(ti.ndrange(*((-1, 2),) * (self.dim - 1))):
+            lo = c
+            lo[0] -= 1
+            for d in ti.static(range(1, self.dim)):
+                lo[d] += offset[d - 1]
+            hi = lo
+            hi[0] += 2
+            s = self.hash(lo)
+            if s + 2 < self.table_size:
+                self._scan_slots(i, xi, x, s, s + 3, lo, hi, visit, acc)
+            else:
+                for k in range(3):
+                    cc = lo
+                    cc[0] += k
+                    t = self.hash(cc)
+                    self._scan_slots(i, xi, x, t, t + 1, cc, cc, visit, acc)
+
+    @ti.func
+    def _scan_slots(self, i, xi, x: ti.template(), s0, s1, lo, hi, visit: ti.template(), acc: ti.template()):
+        """Visit the particles of slots s0..s1-1 that lie in cells lo..hi (inclusive box)."""
+        for k in range(self.start[s0], self.start[s1]):
+            j = self.sorted_id[k]
+            r_ij = xi - x[j]
+            if r_ij.norm_sqr() < self.h2 and j != i:
+                cj = self.cell[j]
+                if all(cj >= lo) and all(cj <= hi):
                     if i < self.n_moving[None] or j < self.n_moving[None]:
                         visit(i, j, r_ij, acc)

@@ -9,11 +9,12 @@ from taichi_sph.grid import HashGrid
 SUPPORT = 0.1  # m
 
 
-def neighbour_sets(X: np.ndarray, dim: int, n_moving: int | None = None, slots: int = 32):
+def neighbour_sets(X: np.ndarray, dim: int, n_moving: int | None = None, slots: int = 32, linear: bool = True):
     n = len(X)
     x = ti.Vector.field(dim, ti.f32, n)
     x.from_numpy(X.astype(np.float32))
-    grid = HashGrid(n, dim, SUPPORT, max_neighbors=slots)
+    domain = (0.3,) * dim if linear else None  # linear hash over a box (particles may lie outside)
+    grid = HashGrid(n, dim, SUPPORT, max_neighbors=slots, domain=domain)
     count = ti.field(ti.i32, n)
     id_sum = ti.field(ti.i64, n)
     id_sq = ti.field(ti.i64, n)
@@ -46,24 +47,26 @@ def brute_force(X: np.ndarray, n_moving: int | None = None):
     return m.sum(1), (m * ids).sum(1), (m * ids * ids).sum(1)
 
 
+@pytest.mark.parametrize("linear", [True, False], ids=["linear_hash", "xor_hash"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_random_particles_match_brute_force(dim):
+def test_random_particles_match_brute_force(dim, linear):
     rng = np.random.default_rng(dim)
     X = rng.uniform(-0.25, 0.45, (2500, dim))
     X[:60] = rng.uniform(0, 0.01, (60, dim))  # many particles in one cell
     X[60:80] = 0.0  # coincident particles, corner of a cell
     X[80:100, 0] = SUPPORT * np.arange(20) * 0.5  # on cell edges
-    for got, want in zip(neighbour_sets(X, dim), brute_force(X)):
+    for got, want in zip(neighbour_sets(X, dim, linear=linear), brute_force(X)):
         np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.parametrize("linear", [True, False], ids=["linear_hash", "xor_hash"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_hash_collisions_are_not_double_counted(dim):
+def test_hash_collisions_are_not_double_counted(dim, linear):
     # a sparse cloud over many cells: far more cells than slots per particle
     rng = np.random.default_rng(10 + dim)
     X = rng.uniform(-5.0, 5.0, (600, dim))
     X[300:] = X[:300] + rng.normal(0, 0.03, (300, dim))  # close pairs
-    for got, want in zip(neighbour_sets(X, dim), brute_force(X)):
+    for got, want in zip(neighbour_sets(X, dim, linear=linear), brute_force(X)):
         np.testing.assert_array_equal(got, want)
 
 
