@@ -24,7 +24,8 @@ class ParticleWalls:
     """A closed box of boundary particles on the fluid's lattice, ``layers`` deep behind
     each inner face, acting on fluid with Psi_b = rho0 V_b (Akinci et al. 2012, eq. 5).
 
-    V_b: ``lattice`` gives every wall particle the fluid's lattice volume, which makes
+    V_b: ``lattice`` gives every wall particle the volume of its lattice cell (the fluid's
+    where the tank is a multiple of the spacing 2r), which makes
     the density of a fluid particle at rest next to a flat wall or in a corner exactly
     that of the interior. ``akinci`` uses V_b = 1 / sum_k W_bk over boundary neighbours
     (eq. 4), meant for walls sampled as a thin sheet: on this lattice it over-weights
@@ -38,7 +39,8 @@ class ParticleWalls:
     def __init__(self, scene):
         self.scene = scene
         d = 2.0 * scene.particles.radius
-        axes = [_axis_points(length, d, scene.tank.layers)[0] for length in scene.tank.size]
+        axes, spacings = zip(*(_axis_points(length, d, scene.tank.layers) for length in scene.tank.size))
+        self.volume_ratio = float(np.prod(spacings)) / d**scene.dim  # wall lattice cell / fluid's
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, scene.dim)
         inside = np.all((grid > 0) & (grid < np.asarray(scene.tank.size)), axis=1)
         self._x = grid[~inside]
@@ -53,7 +55,7 @@ class ParticleWalls:
         if self.scene.tank.volume == "akinci":
             self._akinci_volumes()
         else:
-            self._lattice_volumes(float(solver.state.m[0]))  # Psi_b = the fluid mass
+            self._lattice_volumes(float(solver.state.m[0]) * self.volume_ratio)  # Psi_b = rho0 V_b
 
     @ti.kernel
     def _lattice_volumes(self, psi: float):

@@ -36,6 +36,9 @@ VISCOSITY_MODELS = ("laminar", "artificial")
 FRAME_FORMATS = ("npz", "ply", "vtk")
 
 
+UP_AXIS = 1  # y is up: tanks are width x height (x depth)
+
+
 class SceneError(ValueError):
     """A scene file or override that cannot describe a simulation."""
 
@@ -64,7 +67,7 @@ class Particles:
 @dataclass(frozen=True)
 class Physics:
     rest_density: float = 1000.0  # kg/m^3
-    gravity: tuple[float, ...] | None = None  # m/s^2; None -> -9.81 along the last axis
+    gravity: tuple[float, ...] | None = None  # m/s^2; None -> -9.81 along y (up is y in 2D and 3D)
     gravity_ramp: float = 0.0  # s; > 0 raises gravity smoothly from 0 over this time (Adami et al. 2012)
     viscosity_model: str = "laminar"  # "laminar" (Morris 1997) | "artificial" (Monaghan 1992)
     viscosity: float = 0.0  # laminar: kinematic viscosity nu in m^2/s; artificial: alpha (1)
@@ -124,12 +127,12 @@ class Scene:
     def gravity(self) -> tuple[float, ...]:
         if self.physics.gravity is not None:
             return self.physics.gravity
-        return (0.0,) * (self.dim - 1) + (-9.81,)
+        return tuple(-9.81 if d == UP_AXIS else 0.0 for d in range(self.dim))
 
     @property
     def fluid_height(self) -> float:
         """m, top of the highest fluid block above the tank floor."""
-        return max(b.max[self.dim - 1] for b in self.blocks)
+        return max(b.max[UP_AXIS] for b in self.blocks)
 
     @property
     def speed_of_sound(self) -> float:

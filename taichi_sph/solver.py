@@ -9,6 +9,7 @@ only read what the previous one wrote. The time step is the MIN of the CFL, forc
 """
 
 import math
+import time
 from dataclasses import dataclass
 
 import taichi as ti
@@ -63,6 +64,8 @@ class Solver:
         slots = list_capacity(self.dim, scene.particles.support_factor / 2.0)
         self.grid = HashGrid(state.n, self.dim, self.support, deterministic, slots, domain=scene.tank.size)
         self.steps_since_reorder = 0
+        self.phase_times: dict | None = None  # see _lap
+        self._lap_start = 0.0
         self.n_fluid = state.n_fluid
         self.gravity = ti.Vector(list(scene.gravity))
         self.viscosity = scene.physics.viscosity  # may change at run time (kernel argument)
@@ -88,15 +91,31 @@ class Solver:
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt."""
         s = self.state
+        self._lap("between steps")
         self.gravity_scale = self.gravity_ramp(t)
         self.steps_since_reorder += 1
         if self.steps_since_reorder >= REORDER_EVERY:  # by the last step's sort: close enough
             self._reorder(0, self.n_fluid)
         self.grid.build(s.x, s.n, self.n_fluid)
+        self._lap("grid")
         self.compute_density(s.x, s.rho)
+        self._lap("density")
         self.nonpressure_accel(self.viscosity, self.boundary_viscosity, self.gravity_scale)
+        self._lap("nonpressure")
         self.solve_pressure(dt)
-        return self.integrate(dt)
+        self._lap("pressure")
+        stats = self.integrate(dt)
+        self._lap("integrate")
+        return stats
+
+    def _lap(self, phase: str) -> None:
+        """With ``phase_times`` set to a dict, wait for the device and charge the time
+        since the last lap to ``phase`` (for the perf bench; off by default)."""
+        if self.phase_times is not None:
+            ti.sync()
+            now = time.perf_counter()
+            self.phase_times[phase] = self.phase_times.get(phase, 0.0) + now - self._lap_start
+            self._lap_start = now
 
     def solve_pressure(self, dt: float) -> None:
         raise NotImplementedError

@@ -12,6 +12,7 @@ def test_shipped_scenes_load_with_expected_sizes():
         assert name in scenes and scenes[name]
     db3 = load_scene("dam_break")
     assert db3.dim == 3 and db3.tank.size == (2.0, 1.2, 0.5)
+    assert db3.gravity == (0.0, -9.81, 0.0) and db3.fluid_height == 1.0  # y is up in 3D too
     assert 25_000 <= len(fluid_positions(db3)) <= 35_000
     db2 = load_scene("dam_break_2d")
     assert db2.blocks[0].max == (0.5, 1.0) and len(fluid_positions(db2)) == 5000

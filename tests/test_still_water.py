@@ -4,6 +4,7 @@ solvers, with boundary particles (Akinci et al. 2012)."""
 import numpy as np
 import pytest
 
+from taichi_sph.scene import UP_AXIS
 from taichi_sph.validation import hydrostatic_fit
 
 from helpers import run_scene
@@ -21,10 +22,14 @@ class Record:
             self.max_err_mean.append(last.density_error_avg)
 
 
-@pytest.fixture(scope="module", params=["wcsph", "pcisph"])
+CASES = [("still_water_2d", "wcsph"), ("still_water_2d", "pcisph"), ("still_water", "wcsph"), ("still_water", "pcisph")]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=[f"{s}-{v}" for s, v in CASES])
 def settled(request):
     rec = Record()
-    sim = run_scene("still_water_2d", request.param, SETTLE_S, on_step=rec)
+    scene, solver = request.param
+    sim = run_scene(scene, solver, SETTLE_S, on_step=rec)
     return sim, rec
 
 
@@ -40,7 +45,7 @@ def test_no_particle_leaves_and_mass_is_conserved(settled):
 def test_kinetic_energy_small(settled):
     sim, _ = settled
     mass = sim.state.n_fluid * float(sim.state.fluid("m")[0])
-    potential_scale = mass * 9.81 * sim.scene.fluid_height / 2  # J (per m in 2D)
+    potential_scale = mass * 9.81 * sim.scene.fluid_height / 2  # J (J/m in 2D)
     assert sim.kinetic_energy() < 1e-3 * potential_scale
 
 
@@ -59,12 +64,15 @@ def test_density_error_within_bounds(settled):
 def test_bottom_pressure_is_hydrostatic(settled):
     sim, _ = settled
     x, p = sim.state.fluid("x"), sim.state.fluid("p")
-    depth = sim.state.n_fluid * (2 * sim.scene.particles.radius) ** 2 / sim.scene.tank.size[0]
+    dim = sim.scene.dim
+    up = UP_AXIS
+    floor_area = np.prod([s for d, s in enumerate(sim.scene.tank.size) if d != up])
+    depth = sim.state.n_fluid * (2 * sim.scene.particles.radius) ** dim / floor_area
     support = sim.solver.support
-    fit = hydrostatic_fit(x[:, 1], p, 1000.0, 9.81, depth, skin=support, floor=support)
+    fit = hydrostatic_fit(x[:, up], p, 1000.0, 9.81, depth, skin=support, floor=support)
     assert abs(fit.bottom_error) < 0.05, fit
     assert abs(fit.slope_error) < 0.05, fit
     # the row on the floor, whose kernel the wall cuts, carries the pressure above it
-    row = x[:, 1] < 2 * sim.scene.particles.radius
-    exact = 1000.0 * 9.81 * (depth - x[row, 1])
+    row = x[:, up] < 2 * sim.scene.particles.radius
+    exact = 1000.0 * 9.81 * (depth - x[row, up])
     assert abs(p[row].mean() / exact.mean() - 1) < 0.05

@@ -1,0 +1,154 @@
+"""Throughput of the solvers: ``python -m taichi_sph bench --perf``.
+
+For each case (the dam breaks of issue 7 at 2D 5k/20k and 3D 21k/101k fluid particles)
+and solver: compile and warm up, then time a fixed number of steps, split by pass
+(grid rebuild, density, non-pressure forces, pressure solve, integrate/health); report
+particle-steps/s (PCISPH counting a whole step with all its iterations), wall seconds
+per simulated second, and the bytes per particle of every Taichi field. The peer's
+numbers (SPlisHSPlasH 2.19 on a 2-core machine, issue 7) are printed beside ours.
+"""
+
+import time
+
+import numpy as np
+
+CASES = {  # name: (scene, particle radius in m)
+    "2d_5k": ("dam_break_2d", 0.005),
+    "2d_20k": ("dam_break_2d", 0.0025),
+    "3d_21k": ("dam_break", 0.0114),
+    "3d_101k": ("dam_break", 0.00665),
+}
+QUICK_CASES = ("2d_5k", "3d_21k")
+PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisHSPlasH 2.19
+    ("2d_5k", "wcsph"): (18.8, 2.95e6),
+    ("2d_5k", "pcisph"): (6.7, 1.16e6),
+    ("2d_5k", "dfsph"): (4.0, 1.80e6),
+    ("2d_20k", "wcsph"): (147.0, 3.02e6),
+    ("2d_20k", "pcisph"): (68.3, 1.05e6),
+    ("3d_21k", "wcsph"): (94.0, 1.10e6),
+    ("3d_21k", "pcisph"): (28.5, 0.57e6),
+    ("3d_21k", "dfsph"): (16.1, 0.90e6),
+    ("3d_101k", "wcsph"): (773.0, 1.07e6),
+    ("3d_101k", "pcisph"): (257.0, 0.52e6),
+}
+PHASES = ("grid", "density", "nonpressure", "pressure", "integrate", "between steps")
+
+
+def field_bytes(*owners) -> int:
+    """Bytes of every Taichi field held as an attribute of the given objects."""
+    from taichi.lang.field import Field
+    from taichi.lang.matrix import MatrixField
+    from taichi.lang.util import to_numpy_type
+
+    seen, total = set(), 0
+    for owner in owners:
+        for value in vars(owner).values():
+            if isinstance(value, Field) and id(value) not in seen:
+                seen.add(id(value))
+                arr_bytes = np.dtype(to_numpy_type(value.dtype)).itemsize
+                per_entry = value.n * value.m if isinstance(value, MatrixField) else 1
+                total += arr_bytes * per_entry * int(np.prod(value.shape))
+    return total
+
+
+def measure(scene, solver: str, steps: int, warmup: int) -> dict:
+    """Time ``steps`` steps after ``warmup`` (which includes compilation)."""
+    from .simulation import Simulation
+
+    t0 = time.perf_counter()
+    sim = Simulation(scene, solver=solver)
+    for _ in range(warmup):
+        sim.step()
+    setup_s = time.perf_counter() - t0
+    sv = sim.solver
+    sv.phase_times = {}
+    t_sim0, iters0, steps0, err0 = sim.t, sim.metrics.iterations_sum, sim.metrics.steps, sim.metrics.err_avg_sum
+    start = time.perf_counter()
+    sv._lap_start = start
+    for _ in range(steps):
+        sim.step()
+    wall = time.perf_counter() - start
+    sim_s = sim.t - t_sim0
+    n = sim.state.n_fluid
+    phases = {k: 1000.0 * v / steps for k, v in sv.phase_times.items()}
+    return {
+        "solver": solver,
+        "dim": scene.dim,
+        "fluid_particles": n,
+        "boundary_particles": sim.state.n_boundary,
+        "steps": steps,
+        "compile_and_warmup_s": setup_s,
+        "ms_per_step": 1000.0 * wall / steps,
+        "ms_per_step_by_phase": phases,
+        "particle_steps_per_s": n * steps / wall,
+        "wall_s_per_sim_s": wall / sim_s if sim_s > 0 else float("inf"),
+        "dt_mean": sim_s / steps,
+        "density_error_avg_pct": 100.0 * (sim.metrics.err_avg_sum - err0) / steps,
+        "pcisph_iterations_avg": (sim.metrics.iterations_sum - iters0) / steps if solver == "pcisph" else None,
+        "bytes_per_particle": field_bytes(sim.state, sv, sv.grid) / sim.state.n,
+    }
+
+
+def run_perf(cases, solvers=("wcsph", "pcisph"), steps: int = 60, warmup: int = 20, log=print) -> list[dict]:
+    from .scene import load_scene
+
+    rows = []
+    for case in cases:
+        scene_name, radius = CASES[case]
+        scene = load_scene(scene_name, {"particles.radius": radius})
+        for solver in solvers:
+            row = {"case": case, **measure(scene, solver, steps, warmup)}
+            peer = PEER.get((case, solver))
+            if peer:
+                row["peer_wall_s_per_sim_s"], row["peer_particle_steps_per_s"] = peer
+                row["speedup_particle_steps"] = row["particle_steps_per_s"] / peer[1]
+                row["speedup_wall_per_sim_s"] = peer[0] / row["wall_s_per_sim_s"]
+            rows.append(row)
+            log(format_row(row))
+    return rows
+
+
+def format_row(r: dict) -> str:
+    phases = " ".join(f"{k[:5]}={v:.2f}" for k, v in r["ms_per_step_by_phase"].items())
+    peer = ""
+    if "peer_particle_steps_per_s" in r:
+        peer = (
+            f" | peer {r['peer_particle_steps_per_s'] / 1e6:.2f} M, {r['peer_wall_s_per_sim_s']:.1f} s/s"
+            f" -> x{r['speedup_particle_steps']:.2f} particle-steps, x{r['speedup_wall_per_sim_s']:.2f} wall"
+        )
+    its = f" it={r['pcisph_iterations_avg']:.1f}" if r["pcisph_iterations_avg"] else ""
+    return (
+        f"{r['case']:8s} {r['solver']:6s} N={r['fluid_particles']:7d}+{r['boundary_particles']:6d} "
+        f"{r['ms_per_step']:8.2f} ms/step {r['particle_steps_per_s'] / 1e6:6.2f} M p-steps/s "
+        f"{r['wall_s_per_sim_s']:8.1f} s/s dt={r['dt_mean']:.2e}{its} err={r['density_error_avg_pct']:.3f}% "
+        f"{r['bytes_per_particle']:.0f} B/p [{phases}]{peer}"
+    )
+
+
+def scaling_chart(rows: list[dict], path) -> None:
+    """Time per step against particle count, log-log, with a slope-1 guide."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for dim in (2, 3):
+        for solver, marker in (("wcsph", "o"), ("pcisph", "s")):
+            pts = sorted((r["fluid_particles"], r["ms_per_step"]) for r in rows if r["dim"] == dim and r["solver"] == solver)
+            if pts:
+                n, ms = np.array(pts).T
+                ax.loglog(n, ms, marker=marker, label=f"{solver.upper()} {dim}D")
+    all_n = np.array([r["fluid_particles"] for r in rows], float)
+    if len(all_n):
+        ref = min(rows, key=lambda r: r["fluid_particles"])
+        guide = np.array([all_n.min(), all_n.max()])
+        ax.loglog(guide, ref["ms_per_step"] * guide / ref["fluid_particles"], "k--", lw=1, label="slope 1")
+    ax.set_xlabel("fluid particles")
+    ax.set_ylabel("wall ms per step")
+    ax.set_title("Scaling (CPU)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
