@@ -1,7 +1,9 @@
 """``python -m taichi_sph SCENE``: argument parsing, the only ``ti.init``, display
 detection, progress bar, outputs and exit codes.
 
-Exit codes: 0 ok, 2 bad input (scene or flag), 3 the solver diverged, 130 interrupted.
+Exit codes: 0 ok, 1 unexpected error, 2 bad input (scene, flag, resources), 3 the solver
+diverged, 130 interrupted (Ctrl-C; 143 for SIGTERM). Everything a run needs is checked
+before Taichi starts; every failure is one line on stderr (a traceback only with --debug).
 """
 
 from __future__ import annotations
@@ -9,15 +11,18 @@ from __future__ import annotations
 import argparse
 import ctypes.util
 import dataclasses
+import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from . import __version__
-from .scene import SceneError, list_scenes, load_scene, parse_override
+from .memory import ResourceError, check_resources
+from .scene import Scene, SceneError, list_scenes, load_scene, parse_override, parse_scene
 
-EXIT_OK, EXIT_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 ARCHES = ("auto", "cpu", "gpu", "cuda", "vulkan")
 SUBCOMMANDS = {"bench": "taichi_sph.bench", "view": "taichi_sph.viewer"}
 FLAG_KEYS = {  # CLI flag -> scene key it overrides
@@ -36,40 +41,80 @@ class InputError(ValueError):
     """A bad flag: reported in one line, exit code 2."""
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse that raises InputError (one line, exit 2) instead of printing its usage."""
+
+    def error(self, message: str):
+        raise InputError(message)
+
+
+def number(kind=float, low: float = 0.0, high: float | None = None, low_ok: bool = False):
+    """An argparse type: a finite ``kind`` in (low, high] ([low, high] with ``low_ok``)."""
+    allowed = f"{'>=' if low_ok else '>'} {low:g}" if high is None else f"in {'[' if low_ok else '('}{low:g}, {high:g}]"
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected {'an integer' if kind is int else 'a number'} {allowed}, got {text!r}"
+            ) from None
+        if (
+            not math.isfinite(value)
+            or value < low
+            or (value == low and not low_ok)
+            or (high is not None and value > high)
+        ):
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text}")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="taichi_sph",
         description="SPH fluid simulation (WCSPH, PCISPH) on Taichi. "
-        "Subcommands: 'bench' (validation and speed), 'view RUN_DIR' (replay a run).",
+        "Subcommands: 'bench' (validation and speed), 'view RUN_DIR' (replay a run). "
+        "Exit codes: 0 ok, 1 internal error, 2 bad input, 3 diverged, 130 interrupted.",
     )
+    positive = number()
     p.add_argument("scene", nargs="?", help="scene name in scenes/ or a path to a .toml file")
     p.add_argument("--list", action="store_true", help="list the shipped scenes and exit")
     p.add_argument("--solver", choices=("wcsph", "pcisph"), help="pressure solver (default: the scene's)")
-    p.add_argument("--particle-radius", type=float, metavar="M", help="particle radius r in m (spacing 2r)")
-    p.add_argument("--sim-time", type=float, metavar="S", help="simulated seconds to run")
-    p.add_argument("--dt", type=float, metavar="S", help="fixed time step in s (default: adaptive CFL)")
-    p.add_argument("--cfl", type=float, help="CFL number in (0, 1] multiplying every time-step bound")
-    p.add_argument("--tolerance", type=float, metavar="PCT", help="PCISPH density error tolerance in %%")
-    p.add_argument("--frame-dt", type=float, metavar="S", help="simulated seconds between frames")
+    p.add_argument("--particle-radius", type=positive, metavar="M", help="particle radius r in m (spacing 2r)")
+    p.add_argument("--sim-time", type=positive, metavar="S", help="simulated seconds to run")
+    p.add_argument("--dt", type=positive, metavar="S", help="fixed time step in s (default: adaptive CFL)")
+    p.add_argument("--cfl", type=number(high=1.0), help="CFL number in (0, 1] multiplying every time-step bound")
+    p.add_argument("--tolerance", type=positive, metavar="PCT", help="PCISPH density error tolerance in %%")
+    p.add_argument("--frame-dt", type=positive, metavar="S", help="simulated seconds between frames")
     p.add_argument("--format", choices=("npz", "ply", "vtk"), help="frame file format (default npz)")
-    p.add_argument("--arch", default="auto", help=f"Taichi backend: {'|'.join(ARCHES)} (auto: cuda if present, else cpu)")
+    p.add_argument("--arch", default="auto", choices=ARCHES, help="Taichi backend (auto: cuda if present, else cpu)")
     p.add_argument("--f64", action="store_true", help="double precision fields (default f32)")
     p.add_argument("--headless", action="store_true", help="never open a window")
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/<scene>-<timestamp>)")
     p.add_argument("--force", action="store_true", help="write into an existing non-empty --out folder")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a scene value")
+    p.add_argument("--max-particles", type=number(int), metavar="N", help="refuse scenes with more particles")
+    p.add_argument(
+        "--checkpoint-every", type=positive, metavar="S", help="write DIR/checkpoint.npz every S simulated seconds"
+    )
+    p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show Python tracebacks")
     return p
 
 
-def scene_from_args(args) -> "Scene":  # noqa: F821
-    overrides = dict(parse_override(s) for s in args.set)
+def scene_from_args(args) -> Scene:
+    overrides, labels = {}, {}
+    for text in args.set:
+        key, value = parse_override(text)
+        overrides[key], labels[key] = value, f"--set {key}"
     for flag, key in FLAG_KEYS.items():
         value = getattr(args, flag, None)
         if value is not None:
-            overrides[key] = value
-    return load_scene(args.scene, overrides)
+            overrides[key], labels[key] = value, f"--{flag.replace('_', '-')}"
+    return load_scene(args.scene, overrides, labels)
 
 
 def cuda_available() -> bool:
@@ -79,9 +124,11 @@ def cuda_available() -> bool:
 def resolve_arch(name: str) -> str:
     if name not in ARCHES:
         raise InputError(f"--arch {name}: unknown backend (allowed: {', '.join(ARCHES)})")
-    if name in ("auto", "gpu"):
+    if name == "auto":
         return "cuda" if cuda_available() else "cpu"
-    return name
+    if name in ("gpu", "cuda") and not cuda_available():
+        raise InputError(f"--arch {name}: no CUDA driver on this machine (allowed here: auto, cpu, vulkan)")
+    return "cuda" if name == "gpu" else name
 
 
 def init_taichi(arch: str, f64: bool = False, debug: bool = False) -> str:
@@ -97,57 +144,197 @@ def init_taichi(arch: str, f64: bool = False, debug: bool = False) -> str:
         log_level=ti.WARN if not debug else ti.INFO,
     )
     actual = ti.lang.impl.current_cfg().arch
-    return {ti.cpu: "cpu", ti.x64: "cpu", ti.cuda: "cuda", ti.vulkan: "vulkan"}.get(actual, str(actual))
+    actual = {ti.cpu: "cpu", ti.x64: "cpu", ti.cuda: "cuda", ti.vulkan: "vulkan"}.get(actual, str(actual))
+    if actual != arch:
+        raise InputError(f"--arch {arch}: backend not available here (Taichi fell back to {actual}; use --arch cpu)")
+    return actual
 
 
 def display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def prepare_out_dir(args, scene) -> Path:
+def out_dir_for(args, scene) -> Path:
+    """The run folder; refuses an existing non-empty one without --force."""
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not args.force:
-        raise InputError(f"--out {out}: folder exists and is not empty (use --force to write into it)")
-    out.mkdir(parents=True, exist_ok=True)
+        raise InputError(
+            f"--out {out}: folder exists and is not empty (use --force to write into it, --resume to continue)"
+        )
     return out
 
 
-def run_headless(sim, scene, out: Path, progress: bool, arch: str) -> int:
-    from .io import FrameWriter, write_json
+def make_dir(out: Path) -> Path:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    return out
+
+
+# --- resume -------------------------------------------------------------------------
+RESUME_KEEPS = ("sim_time", "checkpoint_every", "arch", "headless", "no_progress", "debug", "max_particles", "resume")
+
+
+def resume_plan(args) -> tuple[Scene, dict]:
+    """The saved scene and checkpoint record of ``--resume DIR``; refuses flags that
+    would change the run (only the end time, checkpoint period and backend may)."""
+    from .checkpoint import CHECKPOINT, CheckpointError, read_meta
+
+    given = [
+        f"--{k.replace('_', '-')}"
+        for k, v in vars(args).items()
+        if k not in RESUME_KEEPS and v not in (None, False, [])
+    ]
+    given = [g if g != "--scene" else f"scene {args.scene}" for g in given]
+    if given:
+        raise InputError(
+            f"--resume: {', '.join(given)} cannot change a saved run "
+            "(allowed: --sim-time, --checkpoint-every, --arch, --max-particles, --headless, --no-progress, --debug)"
+        )
+    if not args.resume.is_dir():
+        raise InputError(f"--resume {args.resume}: no such run folder")
+    try:
+        meta = read_meta(args.resume / CHECKPOINT)
+    except CheckpointError as exc:
+        raise InputError(f"--resume {args.resume}: {exc}") from None
+    scene = parse_scene(meta["scene"], meta["run"]["scene_name"], str(args.resume / CHECKPOINT))
+    until = args.sim_time or meta["run"]["sim_time"]
+    if until <= meta["t"] + 1e-12:
+        raise InputError(
+            f"--resume {args.resume}: the run is already at t = {meta['t']:.6g} s; pass --sim-time beyond it"
+        )
+    scene = dataclasses.replace(scene, time=dataclasses.replace(scene.time, sim_time=until))
+    return scene, meta
+
+
+# --- the headless run ----------------------------------------------------------------
+class StopRequest:
+    """SIGINT/SIGTERM handler: remembers the signal so the run stops after the current
+    step; a second signal stops at once (KeyboardInterrupt)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = None
+        self.previous = {}
+
+    def __call__(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __enter__(self):
+        for sig in self.SIGNALS:
+            self.previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+class Stopped(Exception):
+    """Raised between steps after a stop request."""
+
+
+def run_headless(sim, scene, out: Path, progress: bool, arch: str, checkpoint_every=None, run=None) -> int:
+    """Step to scene.time.sim_time writing frames, checkpoints and summary.json. ``run``
+    is the bookkeeping saved with checkpoints (frame index, next checkpoint, f64,
+    resumes); a resumed run passes the saved one."""
+    from .checkpoint import save_checkpoint
+    from .io import FrameWriter, frame_arrays, write_json
     from .solver import Diverged
 
-    writer = FrameWriter(out, scene.output.format)
+    run = dict(run or {})
+    run.setdefault("resumed", [])
+    if sim.metrics.steps:
+        run["resumed"] = [*run["resumed"], {"step": sim.metrics.steps, "t": sim.t}]
+    run.update(scene_name=scene.name, sim_time=scene.time.sim_time, f64=run.get("f64", False))
+    writer = FrameWriter(out, scene.output.format, run.get("frame_index", 0))
+    writer.remove_from(writer.index)
+    every = checkpoint_every or run.get("checkpoint_every")
+    run["checkpoint_every"] = every
+    next_ckpt = run.get("next_checkpoint") or (sim.t + every if every else None)
     bar = _progress_bar(scene.time.sim_time) if progress else None
 
+    def checkpoint() -> None:
+        run.update(frame_index=writer.index, next_checkpoint=next_ckpt)
+        save_checkpoint(out, sim, run)
+
     def on_step(s):
+        nonlocal next_ckpt
+        if every and s.t >= next_ckpt - 1e-12:
+            while next_ckpt <= s.t + 1e-12:
+                next_ckpt += every
+            checkpoint()
         if bar is not None and (s.metrics.steps % 20 == 0):
             _update_bar(bar, s)
+        if stop.signum is not None:
+            raise Stopped
 
     def finish(status: str, **extra) -> dict:
         summary = {**sim.summary(), "status": status, **extra}
         summary.update(taichi_arch=arch, version=__version__, scene_parameters=dataclasses.asdict(scene))
+        if run["resumed"]:
+            summary["resumed"] = run["resumed"]
         write_json(out / "summary.json", summary)
         return summary
 
     code = EXIT_OK
-    try:
-        sim.run(scene.time.sim_time, on_frame=writer, on_step=on_step)
-        finish("ok")
-    except Diverged as exc:
-        writer(sim)  # the state that failed the check, for diagnosis; earlier frames are intact
-        finish("diverged", reason=str(exc), diverged_at={"step": sim.metrics.steps, "t": sim.t})
-        print(f"taichi_sph: diverged at {exc}", file=sys.stderr)
-        code = EXIT_DIVERGED
-    except KeyboardInterrupt:
-        finish("interrupted")
-        print(f"taichi_sph: interrupted at t = {sim.t:.4g} s; summary written", file=sys.stderr)
-        code = EXIT_INTERRUPTED
-    finally:
-        if bar is not None:
-            _update_bar(bar, sim)
-            bar.close()
+    with StopRequest() as stop:
+        try:
+            sim.run(scene.time.sim_time, on_frame=writer, on_step=on_step)
+            if every:
+                checkpoint()
+            finish("ok")
+        except Diverged as exc:
+            code = _diverged(sim, out, writer, finish, exc, frame_arrays)
+        except (Stopped, KeyboardInterrupt) as exc:
+            clean = isinstance(exc, Stopped)  # else the state may be mid-step: keep the last checkpoint
+            if clean:
+                checkpoint()
+            finish("interrupted", signal=signal.Signals(stop.signum or signal.SIGINT).name)
+            note = f"checkpoint written, continue with --resume {out}" if clean else "no checkpoint (stopped mid-step)"
+            print(f"taichi_sph: interrupted at t = {sim.t:.4g} s; summary and {note}", file=sys.stderr)
+            code = 128 + (stop.signum or signal.SIGINT)
+        except Exception as exc:
+            finish("error", reason=f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            if bar is not None:
+                _update_bar(bar, sim)
+                bar.close()
+    _print_summary(sim, scene, out)
+    return code
+
+
+def _diverged(sim, out: Path, writer, finish, exc, frame_arrays) -> int:
+    """Keep the last good frame (the last one written, all steps to it passed the health
+    check) as last_good.npz and the failing state as diverged_state.npz."""
+    from .io import atomic_write
+
+    def save(name: str, data: dict) -> None:
+        atomic_write(out / name, lambda f: np.savez_compressed(f, **data))
+
+    import numpy as np
+
+    last_t = float(writer.last["t"]) if writer.last is not None else None
+    if writer.last is not None:
+        save("last_good.npz", writer.last)
+    save("diverged_state.npz", frame_arrays(sim))
+    last_good = {"t": last_t, "frame": writer.last_path.name if writer.last_path else None, "file": "last_good.npz"}
+    finish("diverged", reason=str(exc), diverged_at={"step": sim.metrics.steps, "t": sim.t}, last_good=last_good)
+    print(
+        f"taichi_sph: diverged at {exc}; last good frame (t = {last_t:.4g} s) in {out / 'last_good.npz'}",
+        file=sys.stderr,
+    )
+    return EXIT_DIVERGED
+
+
+def _print_summary(sim, scene, out: Path) -> None:
     m = sim.summary()
     print(
         f"{scene.name} [{sim.solver_name}, {sim.state.n_fluid} fluid + {sim.state.n_boundary} boundary particles]: "
@@ -155,13 +342,18 @@ def run_headless(sim, scene, out: Path, progress: bool, arch: str) -> int:
         f"({m['steps_per_s']:.0f} steps/s, {m['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s), "
         f"density error {m['density_error_avg_pct']:.3f} % mean, {m['density_error_max_pct']:.2f} % max -> {out}"
     )
-    return code
 
 
 def _progress_bar(total: float):
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="s", unit_scale=False, mininterval=1.0, bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}{postfix}]")
+    return tqdm(
+        total=total,
+        unit="s",
+        unit_scale=False,
+        mininterval=1.0,
+        bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}{postfix}]",
+    )
 
 
 def _update_bar(bar, sim) -> None:
@@ -176,20 +368,35 @@ def _update_bar(bar, sim) -> None:
     bar.set_postfix(post, refresh=True)
 
 
+# --- entry point ----------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
+    """Every failure ends here as one line on stderr: exit 2 for bad input, 1 for an
+    unexpected error (the traceback only with --debug)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in SUBCOMMANDS:
-        import importlib
-
-        return importlib.import_module(SUBCOMMANDS[argv[0]]).main(argv[1:])
-    args = build_parser().parse_args(argv)
+    debug = "--debug" in argv
     try:
-        return _main(args)
-    except (SceneError, InputError) as exc:
-        if args.debug:
+        if argv and argv[0] in SUBCOMMANDS:
+            import importlib
+
+            return importlib.import_module(SUBCOMMANDS[argv[0]]).main(argv[1:])
+        return _main(build_parser().parse_args(argv))
+    except (SceneError, InputError, ResourceError) as exc:
+        if debug:
             raise
-        print(f"taichi_sph: error: {exc}", file=sys.stderr)
+        print(f"taichi_sph: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
+    except Exception as exc:
+        if debug:
+            raise
+        print(
+            f"taichi_sph: error: unexpected {type(exc).__name__}: {_one_line(exc)} (--debug shows the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_ERROR
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _main(args) -> int:
@@ -197,18 +404,36 @@ def _main(args) -> int:
         for name, desc in list_scenes().items():
             print(f"{name:18s} {desc}")
         return EXIT_OK
-    if not args.scene:
-        raise InputError("no scene given (try --list)")
-    scene = scene_from_args(args)
+    if args.resume:
+        scene, resumed = resume_plan(args)
+        out, f64 = args.resume, resumed["run"].get("f64", False)
+    else:
+        if not args.scene:
+            raise InputError("no scene given (try --list)")
+        scene, resumed, f64 = scene_from_args(args), None, args.f64
+        out = out_dir_for(args, scene)
     arch = resolve_arch(args.arch)
-    window = not args.headless and display_available()
-    out = prepare_out_dir(args, scene)
-    arch = init_taichi(arch, args.f64, args.debug)
+    check_resources(scene, scene.solver, f64, arch, args.max_particles, out)
+    window = not args.headless and display_available() and not (args.resume or args.checkpoint_every)
+    make_dir(out)
+    arch = init_taichi(arch, f64, args.debug)
     from .simulation import Simulation
 
     sim = Simulation.from_scene(scene)
+    if resumed:
+        _restore(sim, out)
     if window:
         from .viewer import run_window
 
         return run_window(sim, scene, args)
-    return run_headless(sim, scene, out, not args.no_progress, arch)
+    run = resumed["run"] if resumed else {"f64": f64}
+    return run_headless(sim, scene, out, not args.no_progress, arch, args.checkpoint_every, run)
+
+
+def _restore(sim, out: Path) -> None:
+    from .checkpoint import CHECKPOINT, CheckpointError, load_checkpoint
+
+    try:
+        sim.load_state_dict(load_checkpoint(out / CHECKPOINT))
+    except (CheckpointError, ValueError) as exc:
+        raise InputError(f"--resume {out}: {_one_line(exc)}") from None

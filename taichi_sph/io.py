@@ -88,13 +88,29 @@ class FrameWriter:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.fmt = fmt
         self.index = start_index
+        self.last: dict[str, np.ndarray] | None = None  # arrays of the last frame written
+        self.last_path: Path | None = None
 
     def __call__(self, sim) -> Path:
         path = self.dir / f"frame_{self.index:06d}.{self.fmt}"
         data = frame_arrays(sim)
         atomic_write(path, lambda f: WRITERS[self.fmt](f, data))
         self.index += 1
+        self.last, self.last_path = data, path
         return path
+
+    def remove_from(self, index: int) -> int:
+        """Delete frames numbered ``index`` and above and stray temp files (before a
+        resume recomputes them); return how many files went."""
+        gone = 0
+        for p in self.dir.glob("*"):
+            stem = p.name.split(".")[0]
+            stale = p.name.startswith(".") and p.name.endswith(".tmp")
+            stale |= stem.startswith("frame_") and stem[6:].isdigit() and int(stem[6:]) >= index
+            if stale and p.is_file():
+                p.unlink()
+                gone += 1
+        return gone
 
 
 def read_frames(run_dir: Path) -> list[Path]:

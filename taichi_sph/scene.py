@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
-
 def _scenes_dir() -> Path:
     """``$TAICHI_SPH_SCENES``, the checkout's scenes/, or the installed share/taichi_sph/scenes."""
     import os
@@ -203,13 +202,28 @@ def _coerce(where: str, value, annotation, dim: int):
     raise SceneError(f"{where}: unsupported value {value!r}")  # pragma: no cover
 
 
-def _build(cls, table: dict, section: str, source: str, dim: int):
+def _locator(source: str, origins: dict | None):
+    """``where(dotted)``: the flag that set a key (``--set tank.size=...``), else ``file: key``."""
+    origins = origins or {}
+
+    def where(key: str, *causes: str) -> str:
+        if key in origins:
+            return origins[key]
+        cause = next((origins[c] for c in causes if c in origins), None)
+        return f"{cause}: {key}" if cause else f"{source}: {key}"
+
+    return where
+
+
+def _build(cls, table: dict, section: str, source: str, dim: int, where=None):
+    where_of = where or _locator(source, None)
     if not isinstance(table, dict):
-        raise SceneError(f"{source}: [{section}] must be a table, got {table!r}")
+        raise SceneError(f"{where_of(section)}: [{section}] must be a table, got {table!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     values = {}
     for key, value in table.items():
-        where = f"{source}: {section}.{key}"
+        vector = "tuple" in str(fields[key].type) if key in fields else False
+        where = where_of(f"{section}.{key}", *(("dim",) if vector else ()))
         if key not in fields:
             raise SceneError(f"{where}: unknown key (known: {', '.join(fields)})")
         values[key] = _coerce(where, value, fields[key].type, dim)
@@ -224,35 +238,36 @@ def _positive(where: str, value: float, allow_zero: bool = False) -> None:
         raise SceneError(f"{where}: must be {'>= 0' if allow_zero else '> 0'}, got {value}")
 
 
-def validate(scene: Scene, source: str) -> Scene:
+def validate(scene: Scene, source: str, origins: dict | None = None) -> Scene:
     """Geometry and range checks that need more than one value."""
+    at = _locator(source, origins)
     d = scene.dim
     for section in SECTIONS:
         obj = getattr(scene, section)
         for f in dataclasses.fields(obj):
             v = getattr(obj, f.name)
-            where = f"{source}: {section}.{f.name}"
+            where = at(f"{section}.{f.name}")
             if isinstance(v, tuple) and len(v) != d:
                 raise SceneError(f"{where}: expected {d} components (dim = {d}), got {len(v)}")
             if isinstance(v, float) and f.name not in ("gravity",):
                 _positive(where, v, allow_zero=(section, f.name) in NON_NEGATIVE)
     for i, s in enumerate(scene.tank.size):
-        _positive(f"{source}: tank.size[{i}]", s)
+        _positive(f"{at('tank.size')}[{i}]", s)
     if scene.tank.layers < 1:
-        raise SceneError(f"{source}: tank.layers: must be >= 1, got {scene.tank.layers}")
+        raise SceneError(f"{at('tank.layers')}: must be >= 1, got {scene.tank.layers}")
     if scene.tank.restitution > 1:
-        raise SceneError(f"{source}: tank.restitution: must be in [0, 1], got {scene.tank.restitution}")
+        raise SceneError(f"{at('tank.restitution')}: must be in [0, 1], got {scene.tank.restitution}")
     r = scene.particles.radius
     if 2 * r > min(scene.tank.size):
-        raise SceneError(f"{source}: particles.radius: {r} m is too large for a tank of {scene.tank.size} m")
+        raise SceneError(f"{at('particles.radius', 'tank.size')}: {r} m is too large for a tank of {scene.tank.size} m")
     if scene.particles.support_factor < 2.0:
-        raise SceneError(f"{source}: particles.support_factor: must be >= 2, got {scene.particles.support_factor}")
+        raise SceneError(f"{at('particles.support_factor')}: must be >= 2, got {scene.particles.support_factor}")
     if scene.time.cfl > 1:
-        raise SceneError(f"{source}: time.cfl: must be in (0, 1], got {scene.time.cfl}")
+        raise SceneError(f"{at('time.cfl')}: must be in (0, 1], got {scene.time.cfl}")
     p = scene.pcisph
     if p.min_iterations < 1 or p.max_iterations < p.min_iterations:
         raise SceneError(
-            f"{source}: pcisph.min_iterations/max_iterations: need 1 <= min <= max, "
+            f"{at('pcisph.min_iterations/max_iterations', 'pcisph.min_iterations', 'pcisph.max_iterations')}: need 1 <= min <= max, "
             f"got {p.min_iterations}, {p.max_iterations}"
         )
     if not scene.blocks:
@@ -260,44 +275,63 @@ def validate(scene: Scene, source: str) -> Scene:
     for k, b in enumerate(scene.blocks):
         for i in range(d):
             if b.max[i] - b.min[i] < 2 * r:
-                raise SceneError(f"{source}: block[{k}]: extent along axis {i} must be >= 2r = {2 * r} m")
+                raise SceneError(
+                    f"{at(f'block[{k}]', 'particles.radius')}: extent along axis {i} must be >= 2r = {2 * r} m"
+                )
             if b.min[i] < -1e-9 or b.max[i] > scene.tank.size[i] + 1e-9:
                 raise SceneError(
-                    f"{source}: block[{k}]: [{b.min[i]}, {b.max[i]}] on axis {i} is outside the tank "
+                    f"{at(f'block[{k}]', 'tank.size')}: [{b.min[i]}, {b.max[i]}] on axis {i} is outside the tank "
                     f"[0, {scene.tank.size[i]}]"
                 )
     return scene
 
 
-def parse_scene(data: dict, name: str, source: str, overrides: dict | None = None) -> Scene:
-    """Build a Scene from a TOML dict (plus ``section.key`` overrides)."""
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
-    for dotted, value in (overrides or {}).items():
+def _apply_overrides(data: dict, overrides: dict, labels: dict) -> dict:
+    """Put ``section.key`` overrides into the TOML dict; each must name a real key.
+    Returns the origin label of every overridden key (the flag, for error messages)."""
+    origins = {}
+    for dotted, value in overrides.items():
+        label = labels.get(dotted, f"--set {dotted}")
         section, _, key = dotted.rpartition(".")
         if not section:
+            if key not in TOP_LEVEL:
+                raise SceneError(f"{label}: unknown key {key!r} (known top-level keys: {', '.join(TOP_LEVEL)})")
             data[key] = value
         elif section in SECTIONS:
+            known = [f.name for f in dataclasses.fields(SECTIONS[section])]
+            if key not in known:
+                raise SceneError(f"{label}: unknown key {key!r} in [{section}] (known: {', '.join(known)})")
             data.setdefault(section, {})
             if not isinstance(data[section], dict):
-                raise SceneError(f"--set {dotted}: [{section}] is not a table")
+                raise SceneError(f"{label}: [{section}] is not a table in the scene file")
             data[section][key] = value
         else:
-            raise SceneError(f"--set {dotted}: unknown section {section!r} (known: {', '.join(SECTIONS)})")
+            raise SceneError(f"{label}: unknown section {section!r} (known: {', '.join(SECTIONS)})")
+        origins[dotted] = label
+    return origins
+
+
+def parse_scene(data: dict, name: str, source: str, overrides: dict | None = None, labels: dict | None = None) -> Scene:
+    """Build a Scene from a TOML dict plus ``section.key`` overrides; ``labels`` names the
+    flag each override came from (default ``--set section.key``)."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    origins = _apply_overrides(data, overrides or {}, labels or {})
+    where = _locator(source, origins)
     dim = data.get("dim", Scene.dim)
     if dim not in (2, 3) or isinstance(dim, bool):
-        raise SceneError(f"{source}: dim: must be 2 or 3, got {dim!r}")
+        raise SceneError(f"{where('dim')}: must be 2 or 3, got {dim!r}")
     values: dict = {"name": name}
     for key, value in data.items():
         if key in SECTIONS:
-            values[key] = _build(SECTIONS[key], value, key, source, dim)
+            values[key] = _build(SECTIONS[key], value, key, source, dim, where)
         elif key == "block":
-            if not isinstance(value, list):
-                raise SceneError(f"{source}: block: use [[block]] tables")
-            values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim) for k, b in enumerate(value))
+            if not isinstance(value, list) or not value:
+                raise SceneError(f"{source}: block: use one or more [[block]] tables")
+            values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim, where) for k, b in enumerate(value))
         elif key in TOP_LEVEL:
-            values[key] = _coerce(f"{source}: {key}", value, Scene.__annotations__[key], dim)
+            values[key] = _coerce(where(key), value, Scene.__annotations__[key], dim)
             if (choices := CHOICES.get(("", key))) and values[key] not in choices:
-                raise SceneError(f"{source}: {key}: {value!r} is not one of {', '.join(choices)}")
+                raise SceneError(f"{where(key)}: {value!r} is not one of {', '.join(choices)}")
         else:
             known = ", ".join([*TOP_LEVEL, "block", *SECTIONS])
             raise SceneError(f"{source}: {key}: unknown key (known: {known})")
@@ -307,7 +341,24 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
         values["tank"] = dataclasses.replace(values["tank"], size=(2.0, 1.2, 0.5))
     if "blocks" not in values and dim == 3:
         values["blocks"] = (Block(min=(0.0, 0.0, 0.0), max=(0.5, 1.0, 0.5)),)
-    return validate(Scene(**values), source)
+    return validate(Scene(**values), source, origins)
+
+
+def scene_to_data(scene: Scene) -> dict:
+    """The TOML-shaped dict of a scene (``parse_scene`` inverts it); for checkpoints."""
+
+    def table(obj) -> dict:
+        out = {}
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if v is not None:
+                out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    data = {key: getattr(scene, key) for key in TOP_LEVEL}
+    data.update({key: table(getattr(scene, key)) for key in SECTIONS})
+    data["block"] = [table(b) for b in scene.blocks]
+    return data
 
 
 def scene_path(name_or_path: str) -> Path:
@@ -317,7 +368,7 @@ def scene_path(name_or_path: str) -> Path:
     return SCENES_DIR / f"{name_or_path}.toml"
 
 
-def load_scene(name_or_path: str, overrides: dict | None = None) -> Scene:
+def load_scene(name_or_path: str, overrides: dict | None = None, labels: dict | None = None) -> Scene:
     """Load ``scenes/<name>.toml`` or a path; raise SceneError on any problem."""
     path = scene_path(name_or_path)
     if not path.is_file():
@@ -329,7 +380,7 @@ def load_scene(name_or_path: str, overrides: dict | None = None) -> Scene:
         raise SceneError(f"{path}: TOML syntax error: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: cannot read: {exc}") from None
-    return parse_scene(data, path.stem, str(path), overrides)
+    return parse_scene(data, path.stem, str(path), overrides, labels)
 
 
 def list_scenes() -> dict[str, str]:

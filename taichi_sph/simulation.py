@@ -3,15 +3,19 @@
 Assumes Taichi is initialised (``cli`` owns the only ``ti.init``; tests use a fixture).
 """
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from taichi.lang.field import Field
+from taichi.lang.matrix import MatrixField
 
 from .boundary import make_boundary
 from .particles import ParticleState, fluid_positions
 from .pcisph import PCISPH
+from .scene import scene_to_data
 from .smoothing import lattice_sums, make_kernel
 from .solver import Diverged, Health, StepStats
 from .wcsph import WCSPH
@@ -66,6 +70,7 @@ class Simulation:
         self.solver = SOLVERS[self.solver_name](scene, state, boundary, deterministic)
         self.solver.prepare()
         self.t = 0.0
+        self.next_frame: float | None = None  # s, when run() calls on_frame next
         self.metrics = Metrics()
         g = math.sqrt(sum(c * c for c in scene.gravity))
         self.dt = self.solver.time_step(0.0, g)
@@ -130,18 +135,62 @@ class Simulation:
     def run(self, until: float, frame_dt: float | None = None, on_frame=None, on_step=None) -> None:
         """Step to ``until`` s; call ``on_frame(sim)`` at t = 0 and every ``frame_dt``."""
         frame_dt = frame_dt or self.scene.time.frame_dt
-        next_frame = self.t if not self.metrics.steps else self.t + frame_dt
+        if self.next_frame is None:
+            self.next_frame = self.t if not self.metrics.steps else self.t + frame_dt
         while True:
-            if self.t >= next_frame - 1e-12:
+            if self.t >= self.next_frame - 1e-12:
                 self.record_front()
                 if on_frame:
                     on_frame(self)
-                next_frame += frame_dt
+                self.next_frame += frame_dt
             if self.t >= until - 1e-12:
                 break
             self.step()
             if on_step:
                 on_step(self)
+
+    # --- checkpoints --------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything a later step reads: every Taichi field reachable from the state and
+        the solver (grid and walls included) as numpy arrays, their plain numeric
+        attributes, the clock, metrics and scene. Found by walking attributes, so fields
+        added to the state or a solver are saved without edits here."""
+        fields, scalars = _walk(self)
+        return {
+            "fields": {name: f.to_numpy() for name, f in fields.items()},
+            "scalars": scalars,
+            "t": self.t,
+            "dt": self.dt,
+            "next_frame": self.next_frame,
+            "solver": self.solver_name,
+            "metrics": dataclasses.asdict(self.metrics),
+            "scene": scene_to_data(self.scene),
+        }
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore a ``state_dict`` into a Simulation built from the same scene and solver.
+        Only ``time.sim_time`` may differ (a resumed run may go further). Raises
+        ValueError when the snapshot does not fit."""
+        if d["solver"] != self.solver_name or _sans_end(d["scene"]) != _sans_end(scene_to_data(self.scene)):
+            raise ValueError("the checkpoint was made with another scene or solver")
+        fields, _ = _walk(self)
+        missing = sorted(set(fields) ^ set(d["fields"]))
+        if missing:
+            raise ValueError(f"fields differ from this version: {', '.join(missing[:5])}")
+        for name, f in fields.items():
+            a = d["fields"][name]
+            if tuple(a.shape) != _numpy_shape(f):
+                raise ValueError(f"field {name} has shape {a.shape}, expected {_numpy_shape(f)}")
+            f.from_numpy(a)
+        for name, value in d["scalars"].items():
+            obj_path, _, attr = name.rpartition(".")
+            if isinstance(value, dict):
+                value = np.dtype(value["dtype"]).type(value["value"])
+            setattr(_resolve(self, obj_path), attr, value)
+        self.t, self.dt, self.next_frame = d["t"], d["dt"], d["next_frame"]
+        m = dict(d["metrics"])
+        m["last"] = StepStats(**m["last"]) if m.get("last") else None
+        self.metrics = Metrics(**m)
 
     # --- measurements -----------------------------------------------------------
     def front_position(self) -> float:
@@ -199,6 +248,53 @@ class Simulation:
         if self.scene.name.startswith("dam_break"):
             out["front"] = m.front
         return out
+
+
+def _walk(sim) -> tuple[dict, dict]:
+    """Taichi fields and numeric attributes reachable from ``sim.state`` and ``sim.solver``
+    through taichi_sph objects, by dotted path (breadth first, so the shortest path names
+    a shared object); numpy scalars are kept as ``{"dtype", "value"}``."""
+    fields, scalars, seen = {}, {}, set()
+    queue = [(sim.state, "state"), (sim.solver, "solver")]
+    while queue:
+        obj, path = queue.pop(0)
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        for name, v in sorted(vars(obj).items()):
+            where = f"{path}.{name}"
+            if isinstance(v, Field):
+                if id(v) not in seen:
+                    seen.add(id(v))
+                    fields[where] = v
+            elif isinstance(v, (bool, int, float)):
+                scalars[where] = v
+            elif isinstance(v, np.generic) and v.dtype.kind in "biuf":
+                scalars[where] = {"dtype": v.dtype.str, "value": v.item()}
+            elif (
+                hasattr(v, "__dict__")
+                and type(v).__module__.startswith("taichi_sph")
+                and not dataclasses.is_dataclass(v)
+            ):
+                queue.append((v, where))  # dataclasses are the scene's fixed parameters
+    return fields, scalars
+
+
+def _sans_end(data: dict) -> dict:
+    return {**data, "time": {k: v for k, v in data["time"].items() if k != "sim_time"}}
+
+
+def _numpy_shape(f: Field) -> tuple:
+    if isinstance(f, MatrixField):
+        return tuple(f.shape) + ((f.n,) if f.ndim == 1 else (f.n, f.m))
+    return tuple(f.shape)
+
+
+def _resolve(sim, path: str):
+    obj = sim
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
 
 
 __all__ = ["Simulation", "SOLVERS", "Diverged"]

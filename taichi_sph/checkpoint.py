@@ -1,0 +1,62 @@
+"""Checkpoints: one ``checkpoint.npz`` per run folder holding ``Simulation.state_dict()``
+(every Taichi field as an array, plus a JSON record of clock, metrics, scene and the
+run's own bookkeeping). Written atomically (temp file, fsync, rename), so a kill at any
+moment leaves the previous checkpoint readable.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .io import atomic_write
+
+CHECKPOINT = "checkpoint.npz"
+FORMAT = 1
+_FIELD = "field:"
+
+
+class CheckpointError(ValueError):
+    """A missing, unreadable or incompatible checkpoint: one line, exit code 2."""
+
+
+def save_checkpoint(out_dir: Path, sim, run: dict) -> Path:
+    """Write ``out_dir/checkpoint.npz``; ``run`` is the caller's bookkeeping (frame index...)."""
+    d = sim.state_dict()
+    meta = {k: v for k, v in d.items() if k != "fields"}
+    meta.update(format=FORMAT, version=__version__, run=run)
+    arrays = {_FIELD + name: a for name, a in d["fields"].items()}
+    arrays["meta"] = np.array(json.dumps(meta, allow_nan=True))
+    path = Path(out_dir) / CHECKPOINT
+    atomic_write(path, lambda f: np.savez(f, **arrays))
+    return path
+
+
+def read_meta(path: Path) -> dict:
+    """The JSON part of a checkpoint (scene, t, run bookkeeping), without the fields."""
+    return _open(path)[0]
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A ``state_dict`` (with ``fields``) plus ``run``; raises CheckpointError."""
+    meta, fields = _open(path, with_fields=True)
+    return {**meta, "fields": fields}
+
+
+def _open(path: Path, with_fields: bool = False) -> tuple[dict, dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no checkpoint (runs write one with --checkpoint-every or on Ctrl-C)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            fields = {k[len(_FIELD) :]: data[k] for k in data.files if k.startswith(_FIELD)} if with_fields else {}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, EOFError) as exc:
+        raise CheckpointError(f"{path}: unreadable checkpoint ({type(exc).__name__}: {exc})") from None
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: checkpoint format {meta.get('format')!r}, this version reads {FORMAT}")
+    return meta, fields

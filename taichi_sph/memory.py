@@ -1,0 +1,176 @@
+"""Resource guard: particle counts, field memory and frame disk space estimated from a
+scene before any array or Taichi field exists. No Taichi import.
+
+The counts follow the lattices of ``particles.fluid_positions`` (spacing 2r, one point
+per cell of each block; overlapping blocks are counted twice, an upper bound) and of
+``boundary.ParticleWalls`` (``layers`` rows behind every inner face); a test checks
+them against the real arrays. Bytes per particle follow the fields of ``ParticleState``,
+``Solver``/``PCISPH`` and ``HashGrid``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+INT = 4  # bytes of an i32 field entry
+# Fields are multiplied by this: Taichi's runtime and allocator rounding, to_numpy copies
+# made for frames and checkpoints, and per-particle fields added later (e.g. a sort buffer).
+HEADROOM = 1.5
+GiB = 1024**3
+
+
+class ResourceError(ValueError):
+    """The run would not fit: reported in one line, exit code 2."""
+
+
+@dataclass(frozen=True)
+class Estimate:
+    n_fluid: int
+    n_boundary: int
+    field_bytes: int  # Taichi fields (host on the CPU backend, device memory on a GPU)
+    staging_bytes: int  # numpy arrays on the host while the particles are laid out
+    frame_bytes: int  # one frame file, upper bound
+
+    @property
+    def n(self) -> int:
+        return self.n_fluid + self.n_boundary
+
+
+def _axis_count(length: float, spacing: float) -> int:
+    return max(1, round(length / spacing))
+
+
+def fluid_count(scene) -> int:
+    """Lattice points of all blocks, as ``fluid_positions`` lays them out (overlaps counted twice)."""
+    d = 2.0 * scene.particles.radius
+    total = 0
+    for b in scene.blocks:
+        n = 1
+        for lo, hi in zip(b.min, b.max):
+            lo_s = round(lo / d) * d
+            hi_s = max(round(hi / d) * d, lo_s + d)
+            n *= _axis_count(hi_s - lo_s, d)
+        total += n
+    return total
+
+
+def boundary_count(scene) -> int:
+    """Particles of the closed wall box: the grid with ``layers`` extra rows each side
+    minus its inside; plane walls have none."""
+    if scene.tank.boundary != "particles":
+        return 0
+    d = 2.0 * scene.particles.radius
+    inner = [_axis_count(length, d) for length in scene.tank.size]
+    layers = scene.tank.layers
+    return math.prod(n + 2 * layers for n in inner) - math.prod(inner)
+
+
+def _table_size(capacity: int, block: int = 1024) -> int:
+    p = block
+    while p < 2 * capacity:
+        p *= 2
+    return p
+
+
+def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
+    """Bytes the run's fields need, from particle counts only."""
+    fp = 8 if f64 else 4
+    dim = scene.dim
+    n_fluid, n_boundary = fluid_count(scene), boundary_count(scene)
+    n = max(n_fluid + n_boundary, 1)
+    per_particle = (3 * dim + 3) * fp + INT  # state: x v a (vectors), rho p m, n_neighbors
+    per_particle += dim * fp  # solver: a_p
+    if (solver or scene.solver) == "pcisph":
+        per_particle += (dim + 1) * fp  # x_pred, rho_pred
+    per_particle += (dim + 3) * INT  # grid: cell, slot, rank, sorted_id
+    table = _table_size(n)
+    grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
+    fields = n * per_particle + grid_table
+    staging = n * dim * 8 * 4  # float64 lattice, meshgrid, unique keys, concatenation
+    frame = n_fluid * (2 * dim + 2) * 4 + 1024  # float32 x v rho p, uncompressed
+    return Estimate(n_fluid, n_boundary, int(fields), int(staging), int(frame))
+
+
+def available_host_bytes() -> int | None:
+    """MemAvailable from /proc/meminfo, else free physical pages; None if unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def available_device_bytes(arch: str) -> int | None:
+    """Free memory of the first CUDA device by ``nvidia-smi``; None if not a CUDA run or unknown."""
+    if arch != "cuda" or not shutil.which("nvidia-smi"):
+        return None
+    try:
+        out = subprocess.run(
+            ["nvidia-smi", "--query-gpu=memory.free", "--format=csv,noheader,nounits"],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=10,
+        ).stdout
+        return int(out.split()[0]) * 1024**2
+    except (OSError, subprocess.SubprocessError, ValueError, IndexError):
+        return None
+
+
+def _gib(b: float) -> str:
+    return f"{b / GiB:.3g} GiB"
+
+
+def check_resources(
+    scene,
+    solver: str | None = None,
+    f64: bool = False,
+    arch: str = "cpu",
+    max_particles: int | None = None,
+    out_dir: Path | None = None,
+    host_bytes: int | None = None,
+    device_bytes: int | None = None,
+) -> Estimate:
+    """Raise ResourceError when the scene exceeds ``max_particles``, the free host or
+    device memory, or the free disk space its frames need; return the estimate."""
+    e = estimate(scene, solver, f64)
+    counts = f"{e.n:,} particles ({e.n_fluid:,} fluid + {e.n_boundary:,} boundary)"
+    hint = "use a larger particles.radius or a smaller tank"
+    if max_particles is not None and e.n > max_particles:
+        raise ResourceError(f"scene {scene.name}: {counts} exceed --max-particles {max_particles:,}; {hint}")
+    need_fields = HEADROOM * e.field_bytes
+    host = available_host_bytes() if host_bytes is None else host_bytes
+    device = available_device_bytes(arch) if device_bytes is None else device_bytes
+    on_host = e.staging_bytes + (need_fields if arch == "cpu" else 0)
+    if host is not None and on_host > host:
+        raise ResourceError(
+            f"scene {scene.name}: {counts} need about {_gib(on_host)} of host memory, {_gib(host)} available; {hint}"
+        )
+    if device is not None and arch != "cpu" and need_fields > device:
+        raise ResourceError(
+            f"scene {scene.name}: {counts} need about {_gib(need_fields)} of {arch} device memory, "
+            f"{_gib(device)} free; {hint}"
+        )
+    if out_dir is not None:
+        frames = int(scene.time.sim_time / scene.time.frame_dt) + 1
+        need_disk = frames * e.frame_bytes * (3 if scene.output.format == "vtk" else 1)  # vtk is ASCII
+        probe = Path(out_dir)
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        free = shutil.disk_usage(probe).free
+        if need_disk > free:
+            raise ResourceError(
+                f"--out {out_dir}: {frames:,} frames need about {_gib(need_disk)} of disk, {_gib(free)} free "
+                f"under {probe}; raise time.frame_dt or shorten time.sim_time"
+            )
+    return e
