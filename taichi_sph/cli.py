@@ -13,13 +13,12 @@ import ctypes.util
 import dataclasses
 import math
 import os
-import signal
 import sys
 import time
 from pathlib import Path
 
-from . import __version__
 from .memory import ResourceError, check_resources
+from .runner import HeadlessRun, progress_bar, update_bar
 from .scene import Scene, SceneError, list_scenes, load_scene, parse_override, parse_scene
 
 EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -210,162 +209,12 @@ def resume_plan(args) -> tuple[Scene, dict]:
     return scene, meta
 
 
-# --- the headless run ----------------------------------------------------------------
-class StopRequest:
-    """SIGINT/SIGTERM handler: remembers the signal so the run stops after the current
-    step; a second signal stops at once (KeyboardInterrupt)."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.signum = None
-        self.previous = {}
-
-    def __call__(self, signum, frame):
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def __enter__(self):
-        for sig in self.SIGNALS:
-            self.previous[sig] = signal.signal(sig, self)
-        return self
-
-    def __exit__(self, *exc):
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-
-
-class Stopped(Exception):
-    """Raised between steps after a stop request."""
+_progress_bar, _update_bar = progress_bar, update_bar  # their names before runner.py, for the viewer
 
 
 def run_headless(sim, scene, out: Path, progress: bool, arch: str, checkpoint_every=None, run=None) -> int:
-    """Step to scene.time.sim_time writing frames, checkpoints and summary.json. ``run``
-    is the bookkeeping saved with checkpoints (frame index, next checkpoint, f64,
-    resumes); a resumed run passes the saved one."""
-    from .checkpoint import save_checkpoint
-    from .io import FrameWriter, frame_arrays, write_json
-    from .solver import Diverged
-
-    run = dict(run or {})
-    run.setdefault("resumed", [])
-    if sim.metrics.steps:
-        run["resumed"] = [*run["resumed"], {"step": sim.metrics.steps, "t": sim.t}]
-    run.update(scene_name=scene.name, sim_time=scene.time.sim_time, f64=run.get("f64", False))
-    writer = FrameWriter(out, scene.output.format, run.get("frame_index", 0))
-    writer.remove_from(writer.index)
-    every = checkpoint_every or run.get("checkpoint_every")
-    run["checkpoint_every"] = every
-    next_ckpt = run.get("next_checkpoint") or (sim.t + every if every else None)
-    bar = _progress_bar(scene.time.sim_time) if progress else None
-
-    def checkpoint() -> None:
-        run.update(frame_index=writer.index, next_checkpoint=next_ckpt)
-        save_checkpoint(out, sim, run)
-
-    def on_step(s):
-        nonlocal next_ckpt
-        if every and s.t >= next_ckpt - 1e-12:
-            while next_ckpt <= s.t + 1e-12:
-                next_ckpt += every
-            checkpoint()
-        if bar is not None and (s.metrics.steps % 20 == 0):
-            _update_bar(bar, s)
-        if stop.signum is not None:
-            raise Stopped
-
-    def finish(status: str, **extra) -> dict:
-        summary = {**sim.summary(), "status": status, **extra}
-        summary.update(taichi_arch=arch, version=__version__, scene_parameters=dataclasses.asdict(scene))
-        if run["resumed"]:
-            summary["resumed"] = run["resumed"]
-        write_json(out / "summary.json", summary)
-        return summary
-
-    code = EXIT_OK
-    with StopRequest() as stop:
-        try:
-            sim.run(scene.time.sim_time, on_frame=writer, on_step=on_step)
-            if every:
-                checkpoint()
-            finish("ok")
-        except Diverged as exc:
-            code = _diverged(sim, out, writer, finish, exc, frame_arrays)
-        except (Stopped, KeyboardInterrupt) as exc:
-            clean = isinstance(exc, Stopped)  # else the state may be mid-step: keep the last checkpoint
-            if clean:
-                checkpoint()
-            finish("interrupted", signal=signal.Signals(stop.signum or signal.SIGINT).name)
-            note = f"checkpoint written, continue with --resume {out}" if clean else "no checkpoint (stopped mid-step)"
-            print(f"taichi_sph: interrupted at t = {sim.t:.4g} s; summary and {note}", file=sys.stderr)
-            code = 128 + (stop.signum or signal.SIGINT)
-        except Exception as exc:
-            finish("error", reason=f"{type(exc).__name__}: {exc}")
-            raise
-        finally:
-            if bar is not None:
-                _update_bar(bar, sim)
-                bar.close()
-    _print_summary(sim, scene, out)
-    return code
-
-
-def _diverged(sim, out: Path, writer, finish, exc, frame_arrays) -> int:
-    """Keep the last good frame (the last one written, all steps to it passed the health
-    check) as last_good.npz and the failing state as diverged_state.npz."""
-    from .io import atomic_write
-
-    def save(name: str, data: dict) -> None:
-        atomic_write(out / name, lambda f: np.savez_compressed(f, **data))
-
-    import numpy as np
-
-    last_t = float(writer.last["t"]) if writer.last is not None else None
-    if writer.last is not None:
-        save("last_good.npz", writer.last)
-    save("diverged_state.npz", frame_arrays(sim))
-    last_good = {"t": last_t, "frame": writer.last_path.name if writer.last_path else None, "file": "last_good.npz"}
-    finish("diverged", reason=str(exc), diverged_at={"step": sim.metrics.steps, "t": sim.t}, last_good=last_good)
-    print(
-        f"taichi_sph: diverged at {exc}; last good frame (t = {last_t:.4g} s) in {out / 'last_good.npz'}",
-        file=sys.stderr,
-    )
-    return EXIT_DIVERGED
-
-
-def _print_summary(sim, scene, out: Path) -> None:
-    m = sim.summary()
-    print(
-        f"{scene.name} [{sim.solver_name}, {sim.state.n_fluid} fluid + {sim.state.n_boundary} boundary particles]: "
-        f"{m['steps']} steps to t = {m['sim_time']:.4g} s in {m['wall_s']:.1f} s "
-        f"({m['steps_per_s']:.0f} steps/s, {m['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s), "
-        f"density error {m['density_error_avg_pct']:.3f} % mean, {m['density_error_max_pct']:.2f} % max -> {out}"
-    )
-
-
-def _progress_bar(total: float):
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total,
-        unit="s",
-        unit_scale=False,
-        mininterval=1.0,
-        bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}{postfix}]",
-    )
-
-
-def _update_bar(bar, sim) -> None:
-    bar.n = min(sim.t, bar.total)
-    m, last = sim.metrics, sim.metrics.last
-    post = {"steps/s": f"{m.steps / m.wall_s:.0f}" if m.wall_s else "-"}
-    if last is not None:
-        post["rho err"] = f"{100 * last.density_error_avg:.2f}%"
-    if sim.solver_name == "pcisph" and m.steps:
-        post["iter"] = f"{m.iterations_sum / m.steps:.1f}"
-        post["nonconv"] = f"{100 * m.nonconverged / m.steps:.0f}%"
-    bar.set_postfix(post, refresh=True)
+    """Step to scene.time.sim_time writing frames, checkpoints and summary.json (runner.py)."""
+    return HeadlessRun(sim, scene, out, arch, checkpoint_every, run, progress)()
 
 
 # --- entry point ----------------------------------------------------------------------
@@ -385,6 +234,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"taichi_sph: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:  # before the run installed its handler (e.g. while Taichi starts)
+        if debug:
+            raise
+        print("taichi_sph: interrupted before the run started; nothing written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except Exception as exc:
         if debug:
             raise

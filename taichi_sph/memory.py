@@ -3,13 +3,15 @@ scene before any array or Taichi field exists. No Taichi import.
 
 The counts follow the lattices of ``particles.fluid_positions`` (spacing 2r, one point
 per cell of each block; overlapping blocks are counted twice, an upper bound) and of
-``boundary.ParticleWalls`` (``layers`` rows behind every inner face); a test checks
-them against the real arrays. Bytes per particle follow the fields of ``ParticleState``,
-``Solver``/``PCISPH`` and ``HashGrid``.
+``boundary.ParticleWalls`` (``layers`` rows behind every inner face); bytes per particle
+follow the fields of ``ParticleState``, ``Solver``/``PCISPH`` and ``HashGrid`` (its
+neighbour lists dominate). Tests check counts and bytes against a real Simulation, so a
+new field shows up as a failing test rather than a silent underestimate.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import shutil
@@ -70,6 +72,16 @@ def boundary_count(scene) -> int:
     return math.prod(n + 2 * layers for n in inner) - math.prod(inner)
 
 
+def neighbor_slots(dim: int, support_factor: float) -> int:
+    """Neighbour-list slots per particle, as ``grid.list_capacity``: three times the
+    count of lattice points (spacing 2r) within the support, plus 8, rounded up to 8."""
+    s = support_factor / 2.0  # support in lattice spacings
+    k = int(s) + 1
+    r = range(-k, k + 1)
+    lattice = sum(1 for c in itertools.product(r, repeat=dim) if 0 < sum(a * a for a in c) < s * s)
+    return max(16, (3 * lattice + 8 + 7) // 8 * 8)
+
+
 def _table_size(capacity: int, block: int = 1024) -> int:
     p = block
     while p < 2 * capacity:
@@ -87,7 +99,8 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     per_particle += dim * fp  # solver: a_p
     if (solver or scene.solver) == "pcisph":
         per_particle += (dim + 1) * fp  # x_pred, rho_pred
-    per_particle += (dim + 3) * INT  # grid: cell, slot, rank, sorted_id
+    per_particle += (dim + 4) * INT  # grid: cell, slot, rank, sorted_id, n_neighbors
+    per_particle += neighbor_slots(dim, scene.particles.support_factor) * INT  # grid: neighbour lists
     table = _table_size(n)
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
     fields = n * per_particle + grid_table

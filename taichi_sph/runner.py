@@ -1,0 +1,180 @@
+"""A headless run: steps to the end time writing frames, checkpoints and summary.json,
+and turns every way a run can end into a status, a file set and an exit code.
+
+- finished: ``status: ok``; a final checkpoint when ``--checkpoint-every`` was given;
+- SIGINT/SIGTERM: the current step finishes, then checkpoint + ``status: interrupted``,
+  exit 128 + signal (a second signal stops at once, without a checkpoint);
+- diverged: ``last_good.npz`` (the last frame written; every step up to it passed the
+  health check), ``diverged_state.npz`` (the failing state), ``status: diverged``, exit 3;
+- anything else: ``status: error`` and the exception goes on to the CLI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .checkpoint import save_checkpoint
+from .io import FrameWriter, atomic_write, frame_arrays, write_json
+
+EXIT_OK, EXIT_DIVERGED = 0, 3
+
+
+class StopRequest:
+    """SIGINT/SIGTERM handler for a ``with`` block: remembers the signal so the run stops
+    between steps; a second signal raises KeyboardInterrupt at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = None
+        self.previous = {}
+
+    def __call__(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __enter__(self):
+        for sig in self.SIGNALS:
+            self.previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+class Stopped(Exception):
+    """Raised between steps after a stop request."""
+
+
+class HeadlessRun:
+    """``run`` is the bookkeeping saved in checkpoints (frame index, next checkpoint time,
+    f64, earlier resumes); a resumed run passes the saved one back in."""
+
+    def __init__(self, sim, scene, out: Path, arch: str, checkpoint_every=None, run=None, progress=True):
+        self.sim, self.scene, self.out, self.arch = sim, scene, Path(out), arch
+        run = dict(run or {})
+        run["resumed"] = list(run.get("resumed", []))
+        if sim.metrics.steps:
+            run["resumed"].append({"step": sim.metrics.steps, "t": sim.t})
+        run.update(scene_name=scene.name, sim_time=scene.time.sim_time, f64=run.get("f64", False))
+        self.every = checkpoint_every or run.get("checkpoint_every")
+        run["checkpoint_every"] = self.every
+        self.next_checkpoint = run.get("next_checkpoint") or (sim.t + self.every if self.every else None)
+        self.run_info = run
+        self.writer = FrameWriter(self.out, scene.output.format, run.get("frame_index", 0))
+        self.writer.remove_from(self.writer.index)  # frames after the checkpoint are recomputed
+        self.bar = progress_bar(scene.time.sim_time) if progress else None
+        self.stop = StopRequest()
+
+    def __call__(self) -> int:
+        from .solver import Diverged
+
+        with self.stop:
+            try:
+                self.sim.run(self.scene.time.sim_time, on_frame=self.writer, on_step=self.on_step)
+                if self.every:
+                    self.checkpoint()
+                self.finish("ok")
+                return EXIT_OK
+            except Diverged as exc:
+                return self.diverged(exc)
+            except (Stopped, KeyboardInterrupt) as exc:
+                return self.interrupted(clean=isinstance(exc, Stopped))
+            except Exception as exc:
+                self.finish("error", reason=f"{type(exc).__name__}: {exc}")
+                raise
+            finally:
+                if self.bar is not None:
+                    update_bar(self.bar, self.sim)
+                    self.bar.close()
+                print_summary(self.sim, self.scene, self.out)
+
+    def on_step(self, sim) -> None:
+        if self.every and sim.t >= self.next_checkpoint - 1e-12:
+            while self.next_checkpoint <= sim.t + 1e-12:
+                self.next_checkpoint += self.every
+            self.checkpoint()
+        if self.bar is not None and sim.metrics.steps % 20 == 0:
+            update_bar(self.bar, sim)
+        if self.stop.signum is not None:
+            raise Stopped
+
+    def checkpoint(self) -> None:
+        self.run_info.update(frame_index=self.writer.index, next_checkpoint=self.next_checkpoint)
+        save_checkpoint(self.out, self.sim, self.run_info)
+
+    def finish(self, status: str, **extra) -> None:
+        summary = {**self.sim.summary(), "status": status, **extra}
+        summary.update(taichi_arch=self.arch, version=__version__, scene_parameters=dataclasses.asdict(self.scene))
+        if self.run_info["resumed"]:
+            summary["resumed"] = self.run_info["resumed"]
+        write_json(self.out / "summary.json", summary)
+
+    def interrupted(self, clean: bool) -> int:
+        """``clean``: stopped between steps, so the state is whole and worth a checkpoint."""
+        signum = self.stop.signum or signal.SIGINT
+        if clean:
+            self.checkpoint()
+        self.finish("interrupted", signal=signal.Signals(signum).name)
+        note = f"checkpoint written, continue with --resume {self.out}" if clean else "no checkpoint (stopped mid-step)"
+        print(f"taichi_sph: interrupted at t = {self.sim.t:.4g} s; summary and {note}", file=sys.stderr)
+        return 128 + signum
+
+    def diverged(self, exc) -> int:
+        w, sim = self.writer, self.sim
+        last_good = {"t": float(w.last["t"]), "frame": w.last_path.name, "file": "last_good.npz"}
+        self._save_npz("last_good.npz", w.last)
+        self._save_npz("diverged_state.npz", frame_arrays(sim))
+        self.finish(
+            "diverged", reason=str(exc), diverged_at={"step": sim.metrics.steps, "t": sim.t}, last_good=last_good
+        )
+        where = self.out / "last_good.npz"
+        print(
+            f"taichi_sph: diverged at {exc}; last good frame (t = {last_good['t']:.4g} s) in {where}", file=sys.stderr
+        )
+        return EXIT_DIVERGED
+
+    def _save_npz(self, name: str, data: dict) -> None:
+        atomic_write(self.out / name, lambda f: np.savez_compressed(f, **data))
+
+
+def print_summary(sim, scene, out: Path) -> None:
+    m = sim.summary()
+    print(
+        f"{scene.name} [{sim.solver_name}, {sim.state.n_fluid} fluid + {sim.state.n_boundary} boundary particles]: "
+        f"{m['steps']} steps to t = {m['sim_time']:.4g} s in {m['wall_s']:.1f} s "
+        f"({m['steps_per_s']:.0f} steps/s, {m['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s), "
+        f"density error {m['density_error_avg_pct']:.3f} % mean, {m['density_error_max_pct']:.2f} % max -> {out}"
+    )
+
+
+def progress_bar(total: float):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        unit="s",
+        unit_scale=False,
+        mininterval=1.0,
+        bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}{postfix}]",
+    )
+
+
+def update_bar(bar, sim) -> None:
+    bar.n = min(sim.t, bar.total)
+    m, last = sim.metrics, sim.metrics.last
+    post = {"steps/s": f"{m.steps / m.wall_s:.0f}" if m.wall_s else "-"}
+    if last is not None:
+        post["rho err"] = f"{100 * last.density_error_avg:.2f}%"
+    if sim.solver_name == "pcisph" and m.steps:
+        post["iter"] = f"{m.iterations_sum / m.steps:.1f}"
+        post["nonconv"] = f"{100 * m.nonconverged / m.steps:.0f}%"
+    bar.set_postfix(post, refresh=True)
