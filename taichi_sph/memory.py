@@ -95,14 +95,17 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     dim = scene.dim
     n_fluid, n_boundary = fluid_count(scene), boundary_count(scene)
     n = max(n_fluid + n_boundary, 1)
-    per_particle = (3 * dim + 3) * fp + INT  # state: x v a (vectors), rho p m, n_neighbors
+    per_particle = (
+        4 * dim + 4
+    ) * fp + 3 * INT  # state: x v a + reorder scratch, rho p m + scratch; n_neighbors id + scratch
     per_particle += dim * fp  # solver: a_p
     if (solver or scene.solver) == "pcisph":
         per_particle += (dim + 1) * fp  # x_pred, rho_pred
-    per_particle += (dim + 4) * INT  # grid: cell, slot, rank, sorted_id, n_neighbors
+    per_particle += (dim + 7) * INT  # grid: cell, slot, rank, sorted_id, n_neighbors, flag, flag_start, order
     per_particle += neighbor_slots(dim, scene.particles.support_factor) * INT  # grid: neighbour lists
     table = _table_size(n)
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
+    grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving
     fields = n * per_particle + grid_table
     staging = n * dim * 8 * 4  # float64 lattice, meshgrid, unique keys, concatenation
     frame = n_fluid * (2 * dim + 2) * 4 + 1024  # float32 x v rho p, uncompressed

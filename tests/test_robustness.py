@@ -28,7 +28,7 @@ from taichi_sph.simulation import Simulation, _walk
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["dam_break_2d", "--headless", "--no-progress", "--set", "particles.radius=0.02"]
-WALL_CLOCK = {"wall_s", "steps_per_s", "particle_steps_per_s", "resumed"}
+WALL_CLOCK = {"wall_s", "first_step_s", "steps_per_s", "particle_steps_per_s", "resumed"}
 SUMMARY_KEYS = [
     *("scene", "solver", "dim", "fluid_particles", "boundary_particles", "particle_radius", "support_radius"),
     *("steps", "sim_time", "wall_s", "steps_per_s", "particle_steps_per_s", "dt_min", "dt_max"),
