@@ -19,6 +19,7 @@ from .scene import SceneError, list_scenes, load_scene, parse_override
 
 EXIT_OK, EXIT_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
 ARCHES = ("auto", "cpu", "gpu", "cuda", "vulkan")
+COLOR_QUANTITIES = ("speed", "density_error", "pressure", "height")  # taichi_sph.colormap.QUANTITIES
 SUBCOMMANDS = {"bench": "taichi_sph.bench", "view": "taichi_sph.viewer"}
 FLAG_KEYS = {  # CLI flag -> scene key it overrides
     "solver": "solver",
@@ -34,6 +35,14 @@ FLAG_KEYS = {  # CLI flag -> scene key it overrides
 
 class InputError(ValueError):
     """A bad flag: reported in one line, exit code 2."""
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels, each in [16, 8192]."""
+    w, sep, h = text.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 8192 and 16 <= int(h) <= 8192):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected WIDTHxHEIGHT in pixels (16 to 8192), e.g. 1280x720")
+    return int(w), int(h)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", default="auto", help=f"Taichi backend: {'|'.join(ARCHES)} (auto: cuda if present, else cpu)")
     p.add_argument("--f64", action="store_true", help="double precision fields (default f32)")
     p.add_argument("--headless", action="store_true", help="never open a window")
+    p.add_argument("--screenshot", metavar="PATH", help="run to --sim-time, render one frame offscreen to PATH (PNG)")
+    p.add_argument("--size", type=parse_size, metavar="WxH", help="viewer window / screenshot size (default 1280x720)")
+    p.add_argument("--color", choices=COLOR_QUANTITIES, help="quantity the viewer colours by (default speed)")
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/<scene>-<timestamp>)")
     p.add_argument("--force", action="store_true", help="write into an existing non-empty --out folder")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a scene value")
@@ -202,11 +214,15 @@ def _main(args) -> int:
     scene = scene_from_args(args)
     arch = resolve_arch(args.arch)
     window = not args.headless and display_available()
-    out = prepare_out_dir(args, scene)
+    out = None if (window or args.screenshot) else prepare_out_dir(args, scene)
     arch = init_taichi(arch, args.f64, args.debug)
     from .simulation import Simulation
 
     sim = Simulation.from_scene(scene)
+    if args.screenshot:
+        from .viewer import screenshot
+
+        return screenshot(sim, scene, args)
     if window:
         from .viewer import run_window
 

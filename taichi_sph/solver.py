@@ -66,6 +66,7 @@ class Solver:
         self.n_fluid = state.n_fluid
         self.gravity = ti.Vector(list(scene.gravity))
         self.viscosity = scene.physics.viscosity  # may change at run time (kernel argument)
+        self.gravity_factor = 1.0  # user factor on gravity (viewer slider), applied each step
         self.boundary_viscosity = scene.physics.boundary_viscosity
         self.has_viscosity = self.viscosity > 0 or self.boundary_viscosity > 0
         self.artificial = scene.physics.viscosity_model == "artificial"
@@ -88,7 +89,7 @@ class Solver:
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt."""
         s = self.state
-        self.gravity_scale = self.gravity_ramp(t)
+        self.gravity_scale = self.gravity_factor * self.gravity_ramp(t)
         self.steps_since_reorder += 1
         if self.steps_since_reorder >= REORDER_EVERY:  # by the last step's sort: close enough
             self._reorder(0, self.n_fluid)
