@@ -58,8 +58,13 @@ class FrontError:
 
 
 def front_error(
-    t: np.ndarray, x_front: np.ndarray, a: float, g: float, reference: np.ndarray,
-    shift_T: float = 0.0, window: tuple[float, float] = (0.8, 3.0),
+    t: np.ndarray,
+    x_front: np.ndarray,
+    a: float,
+    g: float,
+    reference: np.ndarray,
+    shift_T: float = 0.0,
+    window: tuple[float, float] = (0.8, 3.0),
 ) -> FrontError:
     """Relative error of the simulated Z(T) against reference (T, Z) points in ``window``.
 
@@ -112,3 +117,47 @@ def largest_stable(values, is_stable) -> tuple[float | None, float | None]:
             return stable, v
         stable = v
     return stable, None
+
+
+def refine_stable(stable: float, unstable: float, is_stable, steps: int) -> tuple[float, float]:
+    """Geometric bisection of the bracket [stable, unstable]: ``steps`` more runs narrow
+    it by a factor sqrt(unstable / stable) each. Returns the narrowed (stable, unstable)."""
+    for _ in range(steps):
+        mid = math.sqrt(stable * unstable)
+        if is_stable(mid):
+            stable = mid
+        else:
+            unstable = mid
+    return stable, unstable
+
+
+# How a run failed, from the health check's reason (``Simulation.check_health``).
+FAILURE_KINDS = {
+    "NaN/Inf": "nan",
+    "left the tank": "escaped",
+    "exceeds the plausible": "speed",
+    "density error runaway": "density",
+    "did not converge": "nonconverged",
+}
+
+
+def failure_kind(reason: str) -> str:
+    """'nan' | 'escaped' | 'speed' | 'density' | 'nonconverged' | 'other'; '' for no failure."""
+    if not reason:
+        return ""
+    return next((kind for text, kind in FAILURE_KINDS.items() if text in reason), "other")
+
+
+def binned_profile(y: np.ndarray, p: np.ndarray, width: float) -> dict[str, list[float]]:
+    """Mean and standard deviation of p in horizontal slabs of ``width`` m (empty slabs
+    left out): the pressure profile p(y) in a form small enough to store."""
+    y, p = np.asarray(y, float), np.asarray(p, float)
+    k = np.floor(y / width).astype(int)
+    out = {"y": [], "p_mean": [], "p_std": [], "count": []}
+    for b in np.unique(k):
+        sel = k == b
+        out["y"].append(float((b + 0.5) * width))
+        out["p_mean"].append(float(p[sel].mean()))
+        out["p_std"].append(float(p[sel].std()))
+        out["count"].append(int(sel.sum()))
+    return out

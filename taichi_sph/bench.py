@@ -1,0 +1,229 @@
+"""``python -m taichi_sph bench``: the validation bench (issue 5).
+
+One process, one Taichi runtime, four groups of runs on the 2D scenes:
+
+- ``accuracy``: ``dam_break_2d`` to T = t sqrt(2 g / a) = 3 per solver and resolution; the
+  surge front Z = x / a against Martin & Moyce (1952), raw and with the experiment moved
+  earlier by the fixed gate shift dT = 0.175 (never a shift fitted per run).
+- ``hydrostatic``: ``still_water_2d`` settled; p(y) fitted against p = rho0 g (H - y).
+- ``stability``: the dam break at a fixed dt raised by sqrt(2) from the adaptive step until
+  the health check reports the run diverged; 2 resolutions per solver.
+- ``stiffness``: WCSPH with the speed of sound lowered by sqrt(2) until the compression
+  (per-step maximum of rho / rho0 - 1, averaged over the run) exceeds 3 %.
+
+Writes ``bench.csv`` and ``bench.json`` after every run (an interrupted bench keeps what
+it measured) and the charts of :mod:`taichi_sph.bench_plots` at the end. The schema is
+documented in the README ("Validation and benchmarks"); :data:`COLUMNS` is its row.
+This module is the command line, the table and the machine record; the runs live in
+:mod:`taichi_sph.bench_runs`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .bench_runs import COLUMNS, GROUPS, PLANS, SCHEMA, Bench, Plan
+from .scene import SceneError
+
+__all__ = ["COLUMNS", "GROUPS", "PLANS", "SCHEMA", "Plan", "main", "run_validation"]
+
+
+# --- the table ---------------------------------------------------------------------
+TABLE = (  # header, column, format
+    ("id", "id", "{:>3}"),
+    ("group", "group", "{:<11}"),
+    ("solver", "solver", "{:<6}"),
+    ("N", "particles", "{:>6}"),
+    ("dt policy", "dt_policy", "{:<15}"),
+    ("c m/s", "speed_of_sound_m_s", "{:>5.1f}"),
+    ("status", "status", "{:<8}"),
+    ("wall/sim", "wall_per_sim_s", "{:>8.1f}"),
+    ("steps", "steps", "{:>6}"),
+    ("dt mean", "dt_mean_s", "{:>8.2e}"),
+    ("Mpst/s", "particle_steps_per_s", "{:>6.2f}"),
+    ("rho% mean", "density_error_mean_pct", "{:>9.3f}"),
+    ("max", "density_error_max_pct", "{:>6.2f}"),
+    ("iter", "pcisph_iterations_mean", "{:>5.1f}"),
+    ("accuracy", "accuracy", "{:<24}"),
+)
+
+
+def accuracy_text(row: dict) -> str | None:
+    """Front RMS raw / shifted for a dam break, fitted slope / bottom pressure for still water."""
+    if row.get("front_rms_pct") is not None:
+        return f"Z rms {row['front_rms_pct']:.1f}% / {row['front_rms_shifted_pct']:.1f}% dT"
+    if row.get("hydro_slope_error_pct") is not None:
+        return f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%"
+    return None
+
+
+def format_row(row: dict) -> str:
+    cells = []
+    for _, key, fmt in TABLE:
+        v = accuracy_text(row) if key == "accuracy" else row.get(key)
+        if key == "particle_steps_per_s" and v is not None:
+            v = v / 1e6
+        width = len(fmt.format(0 if "d" in fmt or "f" in fmt or "e" in fmt else ""))
+        cells.append(fmt.format(v) if v is not None else "-".rjust(width))
+    line = " ".join(cells)
+    if "reused_from" in row:
+        line += f"  (the run of row {row['reused_from']})"
+    return f"{line}  [{row['failure']}] {row['reason']}" if row["status"] != "ok" else line
+
+
+def table_header() -> str:
+    widths = [len(fmt.format(0 if any(c in fmt for c in "dfe") else "")) for _, _, fmt in TABLE]
+    return " ".join(h.ljust(w) if "<" in fmt else h.rjust(w) for (h, _, fmt), w in zip(TABLE, widths))
+
+
+# --- machine ------------------------------------------------------------------------
+def machine_info(arch: str) -> dict:
+    """Enough to tell results from different machines apart."""
+    import numpy
+    import taichi as ti
+
+    version = ti.__version__
+    return {
+        "cpu_model": cpu_model(),
+        "cpu_cores": os.cpu_count(),
+        "cpu_cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "gpu": gpu_name() if arch == "cuda" else None,
+        "taichi_arch": arch,
+        "precision": "f32",
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "taichi": ".".join(map(str, version)) if isinstance(version, tuple) else str(version),
+        "numpy": numpy.__version__,
+        "taichi_sph": __version__,
+        "load_avg_start": list(os.getloadavg()),
+    }
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def gpu_name() -> str | None:
+    try:
+        out = subprocess.run(
+            ["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return out.stdout.strip().splitlines()[0] if out.returncode == 0 and out.stdout.strip() else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+# --- command line -----------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="taichi_sph bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="the ~5 minute sweep (default: the full one)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/bench-<timestamp>)")
+    p.add_argument("--force", action="store_true", help="write into an existing non-empty --out folder")
+    p.add_argument("--arch", default="auto", help="Taichi backend: auto|cpu|gpu|cuda|vulkan (auto: cuda if present)")
+    p.add_argument("--only", metavar="GROUPS", help=f"comma-separated subset of {','.join(GROUPS)}")
+    p.add_argument("--replot", type=Path, metavar="DIR", help="redraw the charts from DIR/bench.json and exit")
+    # issue 7 adds --perf here: a throughput mode with its own rows, dispatched in main()
+    return p
+
+
+def prepare_out(out: Path | None, force: bool) -> Path:
+    from .cli import InputError
+
+    out = out or Path("runs") / f"bench-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise InputError(f"--out {out}: folder exists and is not empty (use --force to write into it)")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def parse_groups(text: str | None) -> tuple[str, ...]:
+    from .cli import InputError
+
+    groups = tuple(g.strip() for g in text.split(",")) if text else GROUPS
+    unknown = [g for g in groups if g not in GROUPS]
+    if unknown:
+        raise InputError(f"--only {text}: unknown group {', '.join(unknown)} (known: {', '.join(GROUPS)})")
+    return groups
+
+
+def run_validation(plan: Plan, groups: tuple[str, ...], out: Path, arch: str) -> dict:
+    """The sweep: every group asked for, in a fixed order; returns bench.json's content."""
+    bench = Bench(plan, out, machine_info(arch), on_row=lambda row: print(format_row(row), flush=True))
+    print(f"taichi_sph bench --{plan.name}: {', '.join(groups)} on {arch} -> {out}")
+    print(table_header())
+    steps = {
+        "accuracy": bench.accuracy,
+        "hydrostatic": bench.hydrostatic,
+        "stability": bench.stability_walks,
+        "stiffness": bench.stiffness_sweep,
+    }
+    for group in groups:
+        steps[group]()
+    bench.save()
+    return bench.results()
+
+
+def report(results: dict, out: Path) -> None:
+    from . import bench_plots
+
+    charts = bench_plots.plot_all(results, out)
+    print(f"\n{len(results['rows'])} runs in {results['elapsed_s']:.0f} s; wrote bench.csv, bench.json, "
+          f"{', '.join(p.name for p in charts)} to {out}")  # fmt: skip
+    for solver, s in results["summary"].items():
+        print(f"  {solver}: " + ", ".join(f"{k} = {_short(v)}" for k, v in s.items()))
+
+
+def _short(v):
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {_short(x)}" for k, x in v.items()) + "}"
+    return v
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cli import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, init_taichi, resolve_arch
+
+    args = build_parser().parse_args(argv)
+    try:
+        if args.replot:
+            import json
+
+            results = json.loads((args.replot / "bench.json").read_text())
+            report(results, args.replot)
+            return EXIT_OK
+        plan = PLANS["quick" if args.quick else "full"]
+        groups = parse_groups(args.only)
+        arch = resolve_arch(args.arch)
+        out = prepare_out(args.out, args.force)
+    except (InputError, SceneError, OSError, ValueError) as exc:
+        print(f"taichi_sph bench: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    arch = init_taichi(arch)
+    try:
+        # issue 7's --perf mode goes here: run_perf(...) -> results of the same shape, same report()
+        results = run_validation(plan, groups, out, arch)
+    except KeyboardInterrupt:
+        print(f"taichi_sph bench: interrupted; the runs so far are in {out}/bench.json", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    report(results, out)
+    return EXIT_OK

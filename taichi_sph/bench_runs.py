@@ -1,0 +1,376 @@
+"""The bench's runs: plans, one run to a row, the four groups, the summary, bench.csv.
+
+A row is a flat dict of :data:`COLUMNS` (plus json-only series: ``front_TZ`` for a dam
+break, ``hydro`` for still water). Wall time excludes each run's first step, which
+compiles the kernels. Runs are deterministic, so a case asked for twice is run once.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .io import atomic_write, write_json
+from .scene import load_scene
+from .validation import (
+    GATE_SHIFT_T,
+    binned_profile,
+    failure_kind,
+    find_reference,
+    front_error,
+    hydrostatic_fit,
+    largest_stable,
+    load_reference,
+    refine_stable,
+)
+
+DAM, STILL = "dam_break_2d", "still_water_2d"
+
+SCHEMA = "taichi_sph.bench/1"
+SOLVERS = ("wcsph", "pcisph")
+WINDOW_T = (0.8, 3.0)  # where the front error is measured
+SQRT2 = math.sqrt(2.0)
+COMPRESSION_LIMIT_PCT = 3.0  # stiffness sweep stops above this
+GROUPS = ("accuracy", "hydrostatic", "stability", "stiffness")
+
+COLUMNS = (  # one row per run, in CSV order; units in the names
+    "id", "group", "scene", "solver", "dim", "particles", "radius_m",
+    "dt_policy", "dt_fixed_s", "dt_scale", "speed_of_sound_m_s",
+    "status", "failure", "reason", "diverged_step", "diverged_t_s",
+    "sim_s", "wall_s", "compile_s", "wall_per_sim_s", "steps", "dt_mean_s", "dt_initial_s",
+    "particle_steps_per_s",
+    "density_error_mean_pct", "density_error_max_pct", "compression_pct", "pcisph_iterations_mean",
+    "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct",
+    "front_rms_b_pct", "front_rms_b_shifted_pct",
+    "hydro_slope_error_pct", "hydro_bottom_error_pct",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one bench mode runs. Radii in m; the 2D dam break's own is 0.005 (5000 particles)."""
+
+    name: str
+    dam_radii: tuple[float, ...]
+    still_radii: tuple[float, ...]
+    settle_s: float  # s of still water before the pressure fit
+    stability_radii: tuple[float, ...]
+    walk_steps: int  # at most this many sqrt(2) raises of dt
+    refine_steps: int  # geometric bisections of the last stable / first unstable bracket
+    stiffness_radius: float
+    stiffness_steps: int  # at most this many sqrt(2) cuts of the speed of sound
+    T_end: float = 3.0  # dimensionless end time of every dam-break run
+
+
+PLANS = {
+    "quick": Plan("quick", (0.01, 0.005), (0.01,), 2.0, (0.01, 0.005), 8, 0, 0.01, 6),
+    "full": Plan("full", (0.01, 0.005, 0.0025), (0.01, 0.005), 2.0, (0.01, 0.005), 10, 2, 0.005, 8),
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    group: str
+    scene: str
+    solver: str
+    until: float  # s of simulated time
+    overrides: dict = field(default_factory=dict)
+    dt_scale: float | None = None  # fixed dt / the adaptive step it was raised from
+
+
+# --- one run ----------------------------------------------------------------------
+def run_case(case: Case, row_id: int) -> tuple[dict, object]:
+    """Run one case to its end or to the health check's verdict; returns (row, sim)."""
+    from .simulation import Diverged, Simulation
+
+    scene = load_scene(case.scene, case.overrides)
+    sim = Simulation(scene, solver=case.solver)
+    first = {"dt_initial_s": sim.dt}
+
+    def on_step(s):
+        if s.metrics.steps == 1:
+            first.update(wall_s=s.metrics.wall_s, t=s.t)
+
+    status, reason = "ok", ""
+    try:
+        sim.run(case.until, on_step=on_step)
+    except Diverged as exc:
+        status, reason = "diverged", str(exc)
+    return make_row(case, row_id, sim, status, reason, first), sim
+
+
+def make_row(case: Case, row_id: int, sim, status: str, reason: str, first: dict) -> dict:
+    """The measured columns of one run; wall time excludes the first step (compilation)."""
+    s, scene = sim.summary(), sim.scene
+    wall = s["wall_s"] - first.get("wall_s", 0.0)
+    sim_s = sim.t - first.get("t", 0.0)
+    steps = max(s["steps"] - 1, 0)
+    fixed = scene.time.dt > 0
+    return {
+        "id": row_id,
+        "group": case.group,
+        "scene": scene.name,
+        "solver": sim.solver_name,
+        "dim": scene.dim,
+        "particles": s["fluid_particles"],
+        "radius_m": scene.particles.radius,
+        "dt_policy": f"dt {scene.time.dt:.3g} s" if fixed else f"cfl {scene.time.cfl:g}",
+        "dt_fixed_s": scene.time.dt if fixed else None,
+        "dt_scale": case.dt_scale,
+        "speed_of_sound_m_s": s["speed_of_sound"],
+        "status": status,
+        "failure": failure_kind(reason),
+        "reason": reason,
+        "diverged_step": s["steps"] if status != "ok" else None,
+        "diverged_t_s": sim.t if status != "ok" else None,
+        "sim_s": sim.t,
+        "wall_s": wall,
+        "compile_s": first.get("wall_s", 0.0),
+        "wall_per_sim_s": wall / sim_s if sim_s > 0 else None,
+        "steps": s["steps"],
+        "dt_mean_s": s["dt_mean"],
+        "dt_initial_s": first["dt_initial_s"],
+        "particle_steps_per_s": steps * s["fluid_particles"] / wall if wall > 0 else None,
+        "density_error_mean_pct": s["density_error_avg_pct"],
+        "density_error_max_pct": s["density_error_max_pct"],
+        "compression_pct": s["density_error_step_max_avg_pct"],
+        "pcisph_iterations_mean": s.get("pcisph_iterations_avg"),
+    }
+
+
+# --- measurements on a finished run ----------------------------------------------------
+def dam_geometry(scene) -> tuple[float, float]:
+    """(a, g): column width in m and |g| in m/s^2."""
+    block = scene.blocks[0]
+    return block.max[0] - block.min[0], math.sqrt(sum(c * c for c in scene.gravity))
+
+
+def add_front(row: dict, sim, references: dict) -> None:
+    """Front error columns (ok runs only) and the Z(T) series (json only)."""
+    a, g = dam_geometry(sim.scene)
+    front = [(t, x) for t, x in sim.metrics.front]
+    scale = math.sqrt(2.0 * g / a)
+    row["front_TZ"] = [[t * scale, x / a] for t, x in front]
+    if row["status"] != "ok" or len(front) < 2:
+        return
+    t, x = zip(*front)
+    for key, ref in references.items():
+        for suffix, shift in (("", 0.0), ("_shifted", GATE_SHIFT_T)):
+            err = front_error(t, x, a, g, ref, shift_T=shift, window=WINDOW_T)
+            row[f"front_rms{key}{suffix}_pct"] = 100.0 * err.rms
+            if not key:
+                row[f"front_max{suffix}_pct"] = 100.0 * err.max
+
+
+def add_hydrostatics(row: dict, sim) -> None:
+    """Slope and bottom-pressure errors, and the binned profile p(y) (json only)."""
+    scene, s = sim.scene, sim.state
+    y, p = s.fluid("x")[:, -1], s.fluid("p")
+    depth = s.n_fluid * (2.0 * scene.particles.radius) ** scene.dim / math.prod(scene.tank.size[:-1])
+    g = math.sqrt(sum(c * c for c in scene.gravity))
+    rho0 = scene.physics.rest_density
+    fit = hydrostatic_fit(y, p, rho0, g, depth, skin=sim.solver.support, floor=sim.solver.support)
+    row["hydro_slope_error_pct"] = 100.0 * fit.slope_error
+    row["hydro_bottom_error_pct"] = 100.0 * fit.bottom_error
+    row["hydro"] = {
+        "depth_m": depth,
+        "rho0": rho0,
+        "g": g,
+        "slope_pa_m": fit.slope,
+        "bottom_pressure_pa": fit.bottom_pressure,
+        "profile": binned_profile(y, p, 2.0 * scene.particles.radius),
+    }
+
+
+# --- the bench ------------------------------------------------------------------------
+class Bench:
+    """Runs cases, keeps rows, rewrites bench.csv / bench.json after every run."""
+
+    def __init__(self, plan: Plan, out: Path, machine: dict, on_row=None):
+        self.plan, self.out, self.machine = plan, out, machine
+        self.on_row = on_row or (lambda row: None)
+        self.rows: list[dict] = []
+        self.stability: list[dict] = []
+        self.stiffness: dict = {}
+        self.done: dict[tuple, dict] = {}  # case key -> its first row
+        self.references = {"": load_reference(), "_b": load_reference(find_reference(REFERENCE_B))}
+        self.started = time.time()
+
+    def run(self, case: Case) -> dict:
+        """One row; a case already run (runs are deterministic) is copied, not rerun."""
+        key = (case.scene, case.solver, case.until, tuple(sorted(case.overrides.items())))
+        if key in self.done:
+            row = {**self.done[key], "id": len(self.rows), "group": case.group, "dt_scale": case.dt_scale}
+            row["reused_from"] = self.done[key]["id"]
+        else:
+            row, sim = run_case(case, len(self.rows))
+            if case.scene == DAM:
+                add_front(row, sim, self.references)
+            if case.group == "hydrostatic" and row["status"] == "ok":
+                add_hydrostatics(row, sim)
+            self.done[key] = row
+        self.rows.append(row)
+        self.on_row(row)
+        self.save()
+        return row
+
+    # groups
+    def accuracy(self) -> None:
+        for radius in self.plan.dam_radii:
+            for solver in SOLVERS:
+                self.run(Case("accuracy", DAM, solver, self.dam_end_time(), {"particles.radius": radius}))
+
+    def hydrostatic(self) -> None:
+        for radius in self.plan.still_radii:
+            for solver in SOLVERS:
+                self.run(Case("hydrostatic", STILL, solver, self.plan.settle_s, {"particles.radius": radius}))
+
+    def stability_walks(self) -> None:
+        for radius in self.plan.stability_radii:
+            for solver in SOLVERS:
+                self.stability.append(self.walk(solver, radius))
+                self.save()
+
+    def walk(self, solver: str, radius: float) -> dict:
+        """Raise the fixed dt by sqrt(2) from the adaptive start step until a run diverges."""
+        dt_ref = self.initial_dt(solver, radius)
+        tried: dict[float, dict] = {}
+
+        def is_stable(dt: float) -> bool:
+            overrides = {"particles.radius": radius, "time.dt": dt}
+            tried[dt] = self.run(Case("stability", DAM, solver, self.dam_end_time(), overrides, dt_scale=dt / dt_ref))
+            return tried[dt]["status"] == "ok"
+
+        values = [dt_ref * SQRT2**k for k in range(self.plan.walk_steps + 1)]
+        stable, unstable = largest_stable(values, is_stable)
+        if stable is not None and unstable is not None:
+            stable, unstable = refine_stable(stable, unstable, is_stable, self.plan.refine_steps)
+        fail = tried.get(unstable, {})
+        return {
+            "solver": solver,
+            "radius_m": radius,
+            "particles": next(iter(tried.values()))["particles"],
+            "dt_ref_s": dt_ref,
+            "largest_stable_dt_s": stable,
+            "first_unstable_dt_s": unstable,
+            "failure": fail.get("failure", ""),
+            "reason": fail.get("reason", ""),
+            "rows": [r["id"] for r in tried.values()],
+        }
+
+    def stiffness_sweep(self) -> None:
+        """WCSPH: speed of sound down by sqrt(2) until compression > 3 % (or divergence)."""
+        radius = self.plan.stiffness_radius
+        c0 = load_scene(DAM, {"particles.radius": radius}).speed_of_sound
+        rows = []
+
+        def within(c: float) -> bool:
+            overrides = {"particles.radius": radius} | ({"wcsph.speed_of_sound": c} if c != c0 else {})
+            rows.append(self.run(Case("stiffness", DAM, "wcsph", self.dam_end_time(), overrides, dt_scale=c / c0)))
+            return rows[-1]["status"] == "ok" and rows[-1]["compression_pct"] <= COMPRESSION_LIMIT_PCT
+
+        values = [c0 / SQRT2**k for k in range(self.plan.stiffness_steps + 1)]
+        softest, too_soft = largest_stable(values, within)
+        self.stiffness = {
+            "radius_m": radius,
+            "speed_of_sound_default_m_s": c0,
+            "compression_limit_pct": COMPRESSION_LIMIT_PCT,
+            "softest_within_limit_m_s": softest,
+            "first_beyond_limit_m_s": too_soft,
+            "rows": [r["id"] for r in rows],
+        }
+        self.save()
+
+    def initial_dt(self, solver: str, radius: float) -> float:
+        """s: the adaptive step the dam break starts with (fluid at rest, acceleration g)."""
+        from .simulation import Simulation
+
+        for r in self.rows:
+            if (r["group"], r["solver"], r["radius_m"]) == ("accuracy", solver, radius):
+                return r["dt_initial_s"]
+        return Simulation(load_scene(DAM, {"particles.radius": radius}), solver=solver).dt
+
+    def dam_end_time(self) -> float:
+        return dam_end_time(self.plan.T_end)
+
+    # outputs
+    def results(self) -> dict:
+        return {
+            "schema": SCHEMA,
+            "mode": self.plan.name,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(self.started)),
+            "elapsed_s": time.time() - self.started,
+            "machine": {**self.machine, "load_avg_end": list(os.getloadavg())},
+            "reference": {
+                "experiment": "Martin & Moyce (1952), column a x 2a",
+                "files": [find_reference().name, REFERENCE_B],
+                "gate_shift_T": GATE_SHIFT_T,
+                "window_T": list(WINDOW_T),
+                "T_end": self.plan.T_end,
+            },
+            "plan": self.plan.__dict__,
+            "columns": list(COLUMNS),
+            "rows": self.rows,
+            "stability": self.stability,
+            "stiffness": self.stiffness,
+            "summary": summarise(self.rows, self.stability, self.stiffness),
+        }
+
+    def save(self) -> None:
+        write_json(self.out / "bench.json", self.results())
+        write_csv(self.out / "bench.csv", self.rows)
+
+
+REFERENCE_B = "martin_moyce_1952_surge_front_b.csv"
+
+
+def dam_end_time(T_end: float) -> float:
+    """s: the dimensionless end time T_end in the dam break's own time scale."""
+    a, g = dam_geometry(load_scene(DAM))
+    return T_end / math.sqrt(2.0 * g / a)
+
+
+def summarise(rows: list[dict], stability: list[dict], stiffness: dict) -> dict:
+    """Per solver, the closing numbers: front error at the default resolution, hydrostatic
+    error at the finest still-water run, largest stable dt per resolution, wall s per s."""
+    default_radius = load_scene(DAM).particles.radius
+    out = {}
+    for solver in SOLVERS:
+        mine = [r for r in rows if r["solver"] == solver and r["status"] == "ok"]
+        dam = [r for r in mine if r["group"] == "accuracy" and r["radius_m"] == default_radius]
+        still = sorted((r for r in mine if r["group"] == "hydrostatic"), key=lambda r: r["radius_m"])
+        keys = ("particles", "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct")
+        entry = {k: dam[0].get(k) for k in keys + ("wall_per_sim_s", "dt_mean_s")} if dam else {}
+        if still:
+            entry |= {k: still[0].get(k) for k in ("hydro_slope_error_pct", "hydro_bottom_error_pct")}
+            entry["hydro_particles"] = still[0]["particles"]
+        entry["largest_stable_dt_s"] = {
+            str(w["particles"]): w["largest_stable_dt_s"] for w in stability if w["solver"] == solver
+        }
+        out[solver] = entry
+    if stiffness:
+        out["wcsph"]["softest_speed_of_sound_m_s"] = stiffness["softest_within_limit_m_s"]
+    return out
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    def write(f):
+        text = io.StringIO()
+        w = csv.DictWriter(text, COLUMNS, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: _csv_value(row.get(k)) for k in COLUMNS})
+        f.write(text.getvalue().encode())
+
+    atomic_write(path, write)
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    return f"{v:.6g}" if isinstance(v, float) else v

@@ -1,0 +1,80 @@
+"""The bench end to end on a tiny plan (300 particles, T = 0.5): rows, the stability walk,
+the stiffness sweep, bench.csv / bench.json and the charts; bad flags exit with code 2."""
+
+import csv
+import json
+
+import pytest
+
+from taichi_sph import bench, bench_plots
+
+TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, T_end=0.5)
+
+
+@pytest.fixture(scope="module")
+def tiny_bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    results = bench.run_validation(TINY, bench.GROUPS, out, "cpu")
+    return out, results
+
+
+def test_rows_have_every_column_and_a_status(tiny_bench):
+    out, results = tiny_bench
+    rows = results["rows"]
+    groups = [r["group"] for r in rows]
+    assert groups.count("accuracy") == 2 and groups.count("hydrostatic") == 2 and "stiffness" in groups
+    for r in rows:
+        assert set(bench.COLUMNS) - {"front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct",
+                                      "front_rms_b_pct", "front_rms_b_shifted_pct", "hydro_slope_error_pct",
+                                      "hydro_bottom_error_pct"} <= set(r)  # fmt: skip
+        assert r["status"] in ("ok", "diverged") and r["particles"] > 0 and r["wall_s"] > 0
+        assert (r["status"] == "ok") == (r["reason"] == "")
+    with open(out / "bench.csv") as f:
+        table = list(csv.DictReader(f))
+    assert list(table[0]) == list(bench.COLUMNS) and len(table) == len(rows)
+
+
+def test_json_schema_machine_and_summary(tiny_bench):
+    out, _ = tiny_bench
+    data = json.loads((out / "bench.json").read_text())
+    assert data["schema"] == bench.SCHEMA and data["mode"] == "tiny"
+    for key in ("cpu_model", "cpu_cores", "taichi_arch", "taichi", "python", "numpy", "taichi_sph"):
+        assert data["machine"][key], key
+    assert data["reference"]["gate_shift_T"] == 0.175
+    assert set(data["summary"]) == {"wcsph", "pcisph"}
+    walks = data["stability"]
+    assert [w["solver"] for w in walks] == ["wcsph", "pcisph"]
+    for w in walks:
+        assert w["largest_stable_dt_s"] is None or w["largest_stable_dt_s"] >= w["dt_ref_s"]
+        assert len(w["rows"]) >= 1
+    assert data["stiffness"]["speed_of_sound_default_m_s"] > 0
+
+
+def test_dam_rows_carry_the_front_and_still_rows_the_profile(tiny_bench):
+    _, results = tiny_bench
+    for r in results["rows"]:
+        if r["scene"] == "dam_break_2d":
+            assert len(r["front_TZ"]) >= 2 and r["front_TZ"][0][0] == 0.0
+            if r["status"] == "ok":
+                assert r["front_rms_pct"] is not None and r["front_rms_shifted_pct"] is not None
+        elif r["status"] == "ok":
+            assert r["hydro"]["profile"]["y"] and r["hydro_slope_error_pct"] is not None
+
+
+def test_charts_are_drawn_from_the_json(tiny_bench, tmp_path):
+    out, _ = tiny_bench
+    data = json.loads((out / "bench.json").read_text())
+    charts = bench_plots.plot_all(data, tmp_path)
+    assert sorted(p.name for p in charts) == ["front.png", "hydrostatic.png", "speed_accuracy.png", "stability.png"]
+    assert all(p.stat().st_size > 10_000 for p in charts)
+
+
+def test_format_row_names_the_failure():
+    row = {k: None for k in bench.COLUMNS} | {"status": "diverged", "failure": "escaped", "reason": "step 3: gone"}
+    assert bench.format_row(row).endswith("[escaped] step 3: gone")
+
+
+@pytest.mark.parametrize("argv", [["--only", "nope"], ["--out", __file__]])
+def test_bad_flags_exit_2(argv, capsys):
+    assert bench.main(argv) == 2
+    assert "error" in capsys.readouterr().err
