@@ -30,6 +30,7 @@ HASH_PRIMES = (73856093, 19349663, 83492791)
 
 
 DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
+SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
 
 
 @ti.func
@@ -44,12 +45,13 @@ def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.templat
             total += src[k]
         block_sum[b] = total
     ti.loop_config(serialize=True)
-    for b in range(n_blocks):  # a few thousand block sums at most
-        if b == 0:
-            dst[n] = 0
-        running = dst[n]
-        dst[n] = running + block_sum[b]
-        block_sum[b] = running
+    for _ in range(1):  # one thread over a few thousand block sums at most
+        running = 0
+        for b in range(n_blocks):
+            total = block_sum[b]
+            block_sum[b] = running
+            running += total
+        dst[n] = running
     for k in range(n):
         dst[k] += block_sum[k // SCAN_BLOCK]
 
@@ -98,6 +100,8 @@ class HashGrid:
         self.neighbors = ti.field(ti.i32, (capacity, max_neighbors))
         self.most_neighbors = 0  # largest count at the last build
         self.n_moving = ti.field(ti.i32, ())  # ids from here on are static (walls)
+        on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+        self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
         self.linear = domain is not None
         if self.linear:
             cells = [int(math.ceil(L / support)) + 2 * DOMAIN_MARGIN for L in domain]
@@ -137,29 +141,45 @@ class HashGrid:
 
     @ti.kernel
     def _build(self, x: ti.template(), n: ti.i32, n_moving: ti.i32) -> ti.i32:
-        for s in self.count:
-            self.count[s] = 0
-        # Serialised on request: the within-slot rank then does not depend on thread
-        # timing, so neighbour sums run in the same order and runs are bit-identical.
-        if ti.static(self.deterministic):
+        # The within-slot rank comes from an atomic counter: counted by one thread, it does
+        # not depend on timing, so neighbour sums run in the same order and runs are
+        # bit-identical (deterministic). On the CPU a serial loop costs far less than a
+        # dispatch to the thread pool (~0.1 ms each here), so the whole sort is serial.
+        if ti.static(self.serial_sort):
+            ti.loop_config(serialize=True)
+            for s in range(self.table_size):
+                self.count[s] = 0
             ti.loop_config(serialize=True)
             for i in range(n):
                 self._count_one(x, i)
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                running = 0
+                for s in range(self.table_size):
+                    self.start[s] = running
+                    running += self.count[s]
+                self.start[self.table_size] = running
         else:
-            for i in range(n):
-                self._count_one(x, i)
-        exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
+            for s in self.count:
+                self.count[s] = 0
+            if ti.static(self.deterministic):
+                ti.loop_config(serialize=True)
+                for i in range(n):
+                    self._count_one(x, i)
+            else:
+                for i in range(n):
+                    self._count_one(x, i)
+            exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
         for i in range(n):
             self.sorted_id[self.start[self.slot[i]] + self.rank[i]] = i
-        most = 0
-        for i in range(n):
-            if i < n_moving:
-                acc = ti.Vector([0, i])
-                self.scan_cells(i, x, self._visit_fill, acc)
-                self.n_neighbors[i] = acc[0]
-                ti.atomic_max(most, acc[0])
-            else:
+            if i >= n_moving:
                 self.n_neighbors[i] = 0
+        most = 0
+        for i in range(n_moving):
+            acc = ti.Vector([0, i])
+            self.scan_cells(i, x, self._visit_fill, acc)
+            self.n_neighbors[i] = acc[0]
+            ti.atomic_max(most, acc[0])
         return most
 
     @ti.kernel
