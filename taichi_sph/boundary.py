@@ -2,7 +2,7 @@
 
 Both kinds share one interface: ``positions()`` gives the boundary particles to add
 to the state (none for planes), ``prepare(solver)`` runs once before the first step,
-``extrapolate_pressure`` sets the wall pressure before each pressure-acceleration pass,
+``extrapolate_pass`` (a ti.func) sets the wall pressure before each pressure-acceleration pass,
 and ``collide(x, v)`` is a ``ti.func`` applied after each position update (a no-op for
 boundary particles, so a scene with particle walls pays nothing for it).
 """
@@ -75,8 +75,8 @@ class ParticleWalls:
         if j >= self.solver.n_fluid:
             acc[0] += self.solver.W.value(r_ij.norm())
 
-    @ti.kernel
-    def extrapolate_pressure(self, g_scale: float):
+    @ti.func
+    def extrapolate_pass(self, g_scale):
         """p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, >= 0."""
         s = self.solver.state
         for b in range(self.solver.n_fluid, s.n):
@@ -119,7 +119,8 @@ class PlaneWalls:
     def bind(self, solver) -> None:
         pass
 
-    def extrapolate_pressure(self, g_scale: float) -> None:
+    @ti.func
+    def extrapolate_pass(self, g_scale):
         pass
 
     def prepare(self, solver) -> None:

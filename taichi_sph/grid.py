@@ -98,7 +98,8 @@ class HashGrid:
         self.max_neighbors = max_neighbors
         self.n_neighbors = ti.field(ti.i32, capacity)  # true count, may exceed max_neighbors
         self.neighbors = ti.field(ti.i32, (capacity, max_neighbors))
-        self.most_neighbors = 0  # largest count at the last build
+        self.most = ti.field(ti.i32, ())  # largest neighbour count at the last build
+        self.last_n = capacity
         self.n_moving = ti.field(ti.i32, ())  # ids from here on are static (walls)
         on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
@@ -131,20 +132,34 @@ class HashGrid:
 
         Particles from ``n_moving`` on are static (walls): they need only their moving
         neighbours, so their lists are the moving particles' lists transposed, not a
-        second scan of the cells."""
+        second scan of the cells. Solvers call ``build_pass`` / ``transpose_pass`` inside
+        their own kernels instead (one kernel launch per step costs less than several)."""
         n_moving = n if n_moving is None else n_moving
-        self.n_moving[None] = n_moving
         self.last_n = n
-        self.most_neighbors = int(self._build(x, n, n_moving))
+        self._build(x, n, n_moving)
         if n_moving < n:
             self._transpose(x, n, n_moving)
 
+    @property
+    def most_neighbors(self) -> int:
+        """The largest neighbour count at the last build (lists hold ``max_neighbors``)."""
+        return int(self.most[None])
+
     @ti.kernel
-    def _build(self, x: ti.template(), n: ti.i32, n_moving: ti.i32) -> ti.i32:
+    def _build(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
+        self.build_pass(x, n, n_moving)
+
+    @ti.kernel
+    def _transpose(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
+        self.transpose_pass(x, n, n_moving)
+
+    @ti.func
+    def build_pass(self, x: ti.template(), n, n_moving):
         # The within-slot rank comes from an atomic counter: counted by one thread, it does
         # not depend on timing, so neighbour sums run in the same order and runs are
-        # bit-identical (deterministic). On the CPU a serial loop costs far less than a
-        # dispatch to the thread pool (~0.1 ms each here), so the whole sort is serial.
+        # bit-identical (deterministic). On the CPU the whole sort is serial: serial loops
+        # cost far less than the thread pool's start-up.
+        self.n_moving[None] = n_moving
         if ti.static(self.serial_sort):
             ti.loop_config(serialize=True)
             for s in range(self.table_size):
@@ -180,10 +195,10 @@ class HashGrid:
             self.scan_cells(i, x, self._visit_fill, acc)
             self.n_neighbors[i] = acc[0]
             ti.atomic_max(most, acc[0])
-        return most
+        self.most[None] = most
 
-    @ti.kernel
-    def _transpose(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
+    @ti.func
+    def transpose_pass(self, x: ti.template(), n, n_moving):
         for i in range(n_moving):
             acc = ti.Vector([n_moving])
             self.for_each_neighbor(i, x, self._visit_transpose, acc)

@@ -46,35 +46,42 @@ class PCISPH(Solver):
         return -1.0 / (beta * self.prototype)
 
     def solve_pressure(self, dt: float) -> None:
+        """The step's first kernel reset p (or kept it: warm start) and made the first
+        prediction (``pressure_pass``); each call of ``_iterate`` is one iteration."""
         tol = self.params.tolerance / 100.0
         use_max = self.params.error_measure == "max"
         delta = self.delta(dt)
-        if self.params.warm_start:
-            self.boundary.extrapolate_pressure(self.gravity_scale)
-        else:
-            self.reset_pressure()
-        self.pressure_accel_and_predict(dt)
         iterations, error = 0, math.inf
         while (error > tol or iterations < self.params.min_iterations) and iterations < self.params.max_iterations:
-            err_sum, err_max = self.density_and_correct(delta)
+            err_sum, err_max = self._iterate(delta, dt, self.gravity_scale)
             error = err_max if use_max else err_sum / max(self.n_fluid, 1)
-            self.boundary.extrapolate_pressure(self.gravity_scale)
-            self.pressure_accel_and_predict(dt)
             iterations += 1
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
 
     @ti.func
+    def pressure_pass(self, dt, g_scale):
+        if ti.static(self.params.warm_start):
+            self.boundary.extrapolate_pass(g_scale)
+        else:
+            for i in range(self.state.n):  # walls too: the first prediction has no pressure at all
+                self.state.p[i] = 0.0
+        self.predict_pass(dt)
+
+    @ti.kernel
+    def _iterate(self, delta: float, dt: float, g_scale: float) -> ti.types.vector(2, float):
+        """rho* at x*, p += delta (rho* - rho0); wall pressure; a_p and the next x*."""
+        err = self.correct_pass(delta)
+        self.boundary.extrapolate_pass(g_scale)
+        self.predict_pass(dt)
+        return err
+
+    @ti.func
     def _p_over_rho2(self, j):
         return self.state.p[j] / (self.rho0 * self.rho0)  # the form delta is derived for
 
-    @ti.kernel
-    def reset_pressure(self):
-        for i in range(self.state.n):  # walls too: the first prediction has no pressure at all
-            self.state.p[i] = 0.0
-
-    @ti.kernel
-    def pressure_accel_and_predict(self, dt: float):
+    @ti.func
+    def predict_pass(self, dt):
         """a_p from the current pressure, then v* = v + dt (a + a_p), x* = x + dt v*."""
         s = self.state
         for i in range(self.n_fluid):
@@ -84,10 +91,10 @@ class PCISPH(Solver):
             x, _ = self.boundary.collide(s.x[i] + dt * v, v)
             self.x_pred[i] = x
 
-    @ti.kernel
-    def density_and_correct(self, delta: float) -> ti.types.vector(2, float):
+    @ti.func
+    def correct_pass(self, delta):
         """rho* at x* by the shared density pass, then p += delta (rho* - rho0) (eq. 9);
-        returns the sum and max over fluid of max(rho*/rho0 - 1, 0)."""
+        the sum and max over fluid of max(rho*/rho0 - 1, 0)."""
         err_sum, err_max = 0.0, 0.0
         for i in range(self.n_fluid):
             rho_pred, _ = self.density_at(i, self.x_pred)

@@ -89,25 +89,40 @@ class Solver:
         self.compute_density(self.state.x, self.state.rho)  # rho, neighbour counts at t = 0
 
     # --- the step -------------------------------------------------------------
+    # A kernel launch with parallel loops costs ~0.1 ms on the CPU whatever it does, so
+    # passes are ti.funcs with one top-level loop each, composed into few kernels: a
+    # WCSPH step is two launches (forces, integrate), PCISPH adds one per iteration.
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt."""
-        s = self.state
         self._lap("between steps")
         self.gravity_scale = self.gravity_factor * self.gravity_ramp(t)
         self.steps_since_reorder += 1
         if self.steps_since_reorder >= REORDER_EVERY:  # by the last step's sort: close enough
             self._reorder(0, self.n_fluid)
-        self.grid.build(s.x, s.n, self.n_fluid)
-        self._lap("grid")
-        self.compute_density(s.x, s.rho)
-        self._lap("density")
-        self.nonpressure_accel(self.viscosity, self.boundary_viscosity, self.gravity_scale)
-        self._lap("nonpressure")
+        self.grid.last_n = self.state.n
+        self._forces(self.viscosity, self.boundary_viscosity, self.gravity_scale, dt)
+        self._lap("grid, density, forces")
         self.solve_pressure(dt)
-        self._lap("pressure")
+        self._lap("pressure iterations")
         stats = self.integrate(dt)
         self._lap("integrate")
         return stats
+
+    @ti.kernel
+    def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float):
+        """Grid and neighbour lists, density, non-pressure acceleration, then the solver's
+        ``pressure_pass`` (WCSPH: all of its pressure work; PCISPH: the first prediction)."""
+        s = self.state
+        self.grid.build_pass(s.x, s.n, self.n_fluid)
+        if ti.static(s.n_boundary > 0):
+            self.grid.transpose_pass(s.x, s.n, self.n_fluid)
+        self.density_pass(s.x, s.rho)
+        self.nonpressure_pass(nu, nu_b, g_scale)
+        self.pressure_pass(dt, g_scale)
+
+    @ti.func
+    def pressure_pass(self, dt, g_scale):
+        pass
 
     def _lap(self, phase: str) -> None:
         """With ``phase_times`` set to a dict, wait for the device and charge the time
@@ -154,6 +169,10 @@ class Solver:
     # --- passes shared by every solver ----------------------------------------
     @ti.kernel
     def compute_density(self, x: ti.template(), rho: ti.template()):
+        self.density_pass(x, rho)
+
+    @ti.func
+    def density_pass(self, x: ti.template(), rho: ti.template()):
         for i in range(self.n_fluid):
             rho_i, n_nb = self.density_at(i, x)
             rho[i] = rho_i
@@ -178,8 +197,8 @@ class Solver:
         if j < self.n_fluid:
             acc[1] += 1.0
 
-    @ti.kernel
-    def nonpressure_accel(self, nu: float, nu_b: float, g_scale: float):
+    @ti.func
+    def nonpressure_pass(self, nu, nu_b, g_scale):
         for i in range(self.n_fluid):
             a = g_scale * self.gravity
             if ti.static(self.has_viscosity):
@@ -204,15 +223,11 @@ class Solver:
         for d in ti.static(range(self.dim)):
             acc[3 + d] += a[d]
 
-    def pressure_accel(self, x) -> None:
+    @ti.func
+    def acceleration_pass(self, x: ti.template()):
         """a_p from state.p at positions x, walls included: a boundary neighbour b acts
         like fluid of mass Psi_b, density rho0 and its extrapolated pressure p_b
         (Akinci et al. 2012, eq. 10 with p_b from Adami et al. 2012)."""
-        self.boundary.extrapolate_pressure(self.gravity_scale)
-        self._pressure_accel(x)
-
-    @ti.kernel
-    def _pressure_accel(self, x: ti.template()):
         for i in range(self.n_fluid):
             self.a_p[i] = self.pressure_accel_at(i, x)
 
@@ -241,6 +256,10 @@ class Solver:
 
     @ti.kernel
     def _integrate_and_reduce(self, dt: float) -> ti.types.vector(6, float):
+        return self.integrate_pass(dt)
+
+    @ti.func
+    def integrate_pass(self, dt):
         """Symplectic Euler, v += dt a then x += dt v (K19 sec. 3.3), fused with the one
         reduction that feeds the time step and the health check."""
         s = self.state

@@ -41,8 +41,13 @@ class WCSPH(Solver):
         self.clamp = w.clamp_pressure
 
     def solve_pressure(self, dt: float) -> None:
-        """The equation of state already ran inside the density pass (``_after_density``)."""
-        self.pressure_accel(self.state.x)
+        """All done in the step's first kernel: the equation of state inside the density
+        pass (``_after_density``), then ``pressure_pass``."""
+
+    @ti.func
+    def pressure_pass(self, dt, g_scale):
+        self.boundary.extrapolate_pass(g_scale)
+        self.acceleration_pass(self.state.x)
 
     @ti.func
     def _after_density(self, i):
