@@ -139,7 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", default="auto", help="Taichi backend: auto|cpu|gpu|cuda|vulkan (auto: cuda if present)")
     p.add_argument("--only", metavar="GROUPS", help=f"comma-separated subset of {','.join(GROUPS)}")
     p.add_argument("--replot", type=Path, metavar="DIR", help="redraw the charts from DIR/bench.json and exit")
-    # issue 7 adds --perf here: a throughput mode with its own rows, dispatched in main()
+    p.add_argument("--perf", action="store_true", help="throughput: the dam breaks of issue 7 beside SPlisHSPlasH")
+    p.add_argument("--steps", type=int, default=60, help="--perf: timed steps per case (after 20 warm-up steps)")
     return p
 
 
@@ -182,6 +183,27 @@ def run_validation(plan: Plan, groups: tuple[str, ...], out: Path, arch: str) ->
     return bench.results()
 
 
+def run_perf_mode(args, out: Path, arch: str) -> int:
+    """``--perf``: perf.json, perf.csv and scaling.png in ``out``."""
+    import csv
+    import json
+
+    from . import perf
+
+    cases = perf.QUICK_CASES if args.quick else tuple(perf.CASES)
+    rows = perf.run_perf(cases, steps=args.steps)
+    doc = {"schema": "taichi_sph.perf/1", "machine": machine_info(arch), "rows": rows}
+    (out / "perf.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    flat = [{k: v for k, v in r.items() if not isinstance(v, dict)} for r in rows]
+    with open(out / "perf.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=sorted({k for r in flat for k in r}))
+        writer.writeheader()
+        writer.writerows(flat)
+    perf.scaling_chart(rows, out / "scaling.png")
+    print(f"wrote perf.json, perf.csv, scaling.png to {out}")
+    return 0
+
+
 def report(results: dict, out: Path) -> None:
     from . import bench_plots
 
@@ -220,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INPUT
     arch = init_taichi(arch)
     try:
-        # issue 7's --perf mode goes here: run_perf(...) -> results of the same shape, same report()
+        if args.perf:
+            return run_perf_mode(args, out, arch)
         results = run_validation(plan, groups, out, arch)
     except KeyboardInterrupt:
         print(f"taichi_sph bench: interrupted; the runs so far are in {out}/bench.json", file=sys.stderr)

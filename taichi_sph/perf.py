@@ -31,7 +31,7 @@ PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisH
     ("3d_101k", "wcsph"): (773.0, 1.07e6),
     ("3d_101k", "pcisph"): (257.0, 0.52e6),
 }
-PHASES = ("grid", "density", "nonpressure", "pressure", "integrate", "between steps")
+PASS_REPEATS = 20
 
 
 def field_bytes(*owners) -> int:
@@ -49,6 +49,85 @@ def field_bytes(*owners) -> int:
                 per_entry = value.n * value.m if isinstance(value, MatrixField) else 1
                 total += arr_bytes * per_entry * int(np.prod(value.shape))
     return total
+
+
+def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
+    """ms per pass, each run alone ``repeats`` times on the current state (a step fuses
+    them into two kernels, so this includes one kernel launch per pass)."""
+    import taichi as ti
+
+    sv = sim.solver
+    n, nf = sv.state.n, sv.n_fluid
+    dt, g = sim.dt, sv.gravity_scale
+    delta = sv.delta(dt) if hasattr(sv, "delta") else 0.0
+    runs = {
+        "grid rebuild": lambda: _build_pass(sv, n, nf),
+        "density": lambda: _density_pass(sv),
+        "non-pressure forces": lambda: _nonpressure_pass(sv, sv.viscosity, sv.boundary_viscosity, g),
+        "pressure (WCSPH: all; PCISPH: one iteration)": (
+            (lambda: sv._iterate(delta, dt, g)) if hasattr(sv, "_iterate") else (lambda: _pressure_pass(sv, dt, g))
+        ),
+    }
+    out = {}
+    for name, run in runs.items():
+        run()
+        ti.sync()
+        start = time.perf_counter()
+        for _ in range(repeats):
+            run()
+        ti.sync()
+        out[name] = 1000.0 * (time.perf_counter() - start) / repeats
+    return out
+
+
+def _kernels():
+    import taichi as ti
+
+    @ti.kernel
+    def build(sv: ti.template(), n: ti.i32, nf: ti.i32):
+        sv.grid.build_pass(sv.state.x, n, nf)
+        if ti.static(sv.state.n_boundary > 0):
+            sv.grid.transpose_pass(sv.state.x, n, nf)
+
+    @ti.kernel
+    def density(sv: ti.template()):
+        sv.density_pass(sv.state.x, sv.state.rho)
+
+    @ti.kernel
+    def nonpressure(sv: ti.template(), nu: float, nu_b: float, g: float):
+        sv.nonpressure_pass(nu, nu_b, g)
+
+    @ti.kernel
+    def pressure(sv: ti.template(), dt: float, g: float):
+        sv.pressure_pass(dt, g)
+
+    return build, density, nonpressure, pressure
+
+
+_K = None
+
+
+def _build_pass(sv, n, nf):
+    _k()[0](sv, n, nf)
+
+
+def _density_pass(sv):
+    _k()[1](sv)
+
+
+def _nonpressure_pass(sv, nu, nu_b, g):
+    _k()[2](sv, nu, nu_b, g)
+
+
+def _pressure_pass(sv, dt, g):
+    _k()[3](sv, dt, g)
+
+
+def _k():
+    global _K
+    if _K is None:
+        _K = _kernels()
+    return _K
 
 
 def measure(scene, solver: str, steps: int, warmup: int) -> dict:
@@ -86,6 +165,7 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
         "density_error_avg_pct": 100.0 * (sim.metrics.err_avg_sum - err0) / steps,
         "pcisph_iterations_avg": (sim.metrics.iterations_sum - iters0) / steps if solver == "pcisph" else None,
         "bytes_per_particle": field_bytes(sim.state, sv, sv.grid) / sim.state.n,
+        "ms_per_pass_alone": pass_times(sim),
     }
 
 
@@ -109,7 +189,7 @@ def run_perf(cases, solvers=("wcsph", "pcisph"), steps: int = 60, warmup: int = 
 
 
 def format_row(r: dict) -> str:
-    phases = " ".join(f"{k[:5]}={v:.2f}" for k, v in r["ms_per_step_by_phase"].items())
+    phases = " ".join(f"{k.split()[0]}={v:.2f}" for k, v in r["ms_per_pass_alone"].items())
     peer = ""
     if "peer_particle_steps_per_s" in r:
         peer = (
@@ -121,7 +201,7 @@ def format_row(r: dict) -> str:
         f"{r['case']:8s} {r['solver']:6s} N={r['fluid_particles']:7d}+{r['boundary_particles']:6d} "
         f"{r['ms_per_step']:8.2f} ms/step {r['particle_steps_per_s'] / 1e6:6.2f} M p-steps/s "
         f"{r['wall_s_per_sim_s']:8.1f} s/s dt={r['dt_mean']:.2e}{its} err={r['density_error_avg_pct']:.3f}% "
-        f"{r['bytes_per_particle']:.0f} B/p [{phases}]{peer}"
+        f"{r['bytes_per_particle']:.0f} B/p [ms alone: {phases}]{peer}"
     )
 
 
