@@ -11,9 +11,8 @@ import numpy as np
 import taichi as ti
 
 
-
 def _axis_points(length: float, spacing: float, layers: int) -> tuple[np.ndarray, float]:
-    n = max(1, int(round(length / spacing)))
+    n = max(1, round(length / spacing))
     s = length / n  # fit the wall lattice to the tank exactly
     k = np.arange(-layers, n + layers)
     return (k + 0.5) * s, s

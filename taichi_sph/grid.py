@@ -19,7 +19,6 @@ evaluates its predicted densities at predicted positions over the lists built fr
 positions at the start of the step (Solenthaler & Pajarola 2009, sec. 3).
 """
 
-
 import math
 
 import numpy as np
@@ -105,7 +104,7 @@ class HashGrid:
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
         self.linear = domain is not None
         if self.linear:
-            cells = [int(math.ceil(L / support)) + 2 * DOMAIN_MARGIN for L in domain]
+            cells = [math.ceil(L / support) + 2 * DOMAIN_MARGIN for L in domain]
             self.strides = tuple(int(np.prod(cells[:d])) for d in range(dim))
         self.flag = ti.field(ti.i32, capacity)
         self.flag_start = ti.field(ti.i32, capacity + 1)
@@ -304,6 +303,6 @@ class HashGrid:
             r_ij = xi - x[j]
             if r_ij.norm_sqr() < self.h2 and j != i:
                 cj = self.cell[j]
-                if all(cj >= lo) and all(cj <= hi):
-                    if i < self.n_moving[None] or j < self.n_moving[None]:
-                        visit(i, j, r_ij, acc)
+                in_box = all(cj >= lo) and all(cj <= hi)
+                if in_box and (i < self.n_moving[None] or j < self.n_moving[None]):
+                    visit(i, j, r_ij, acc)

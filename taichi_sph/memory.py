@@ -126,20 +126,30 @@ def available_host_bytes() -> int | None:
         return None
 
 
-def available_device_bytes(arch: str) -> int | None:
-    """Free memory of the first CUDA device by ``nvidia-smi``; None if not a CUDA run or unknown."""
-    if arch != "cuda" or not shutil.which("nvidia-smi"):
+def nvidia_smi(query: str) -> str | None:
+    """First line of ``nvidia-smi --query-gpu=QUERY``, or None without a readable answer."""
+    if not shutil.which("nvidia-smi"):
         return None
     try:
         out = subprocess.run(
-            ["nvidia-smi", "--query-gpu=memory.free", "--format=csv,noheader,nounits"],
+            ["nvidia-smi", f"--query-gpu={query}", "--format=csv,noheader,nounits"],
             capture_output=True,
             text=True,
             check=False,
             timeout=10,
-        ).stdout
-        return int(out.split()[0]) * 1024**2
-    except (OSError, subprocess.SubprocessError, ValueError, IndexError):
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    lines = out.stdout.strip().splitlines()
+    return lines[0].strip() if out.returncode == 0 and lines else None
+
+
+def available_device_bytes(arch: str) -> int | None:
+    """Free memory of the first CUDA device by ``nvidia-smi``; None if not a CUDA run or unknown."""
+    free_mib = nvidia_smi("memory.free") if arch == "cuda" else None
+    try:
+        return int(free_mib) * 1024**2 if free_mib else None
+    except ValueError:
         return None
 
 

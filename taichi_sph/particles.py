@@ -16,7 +16,7 @@ def block_lattice(lo, hi, spacing: float) -> np.ndarray:
     """Cell-centred lattice points filling the box [lo, hi] with the given spacing."""
     axes = []
     for a, b in zip(lo, hi):
-        n = max(1, int(round((b - a) / spacing)))
+        n = max(1, round((b - a) / spacing))
         axes.append(a + (np.arange(n) + 0.5) * spacing)
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(lo))
 

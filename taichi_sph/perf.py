@@ -141,7 +141,7 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
     setup_s = time.perf_counter() - t0
     sv = sim.solver
     sv.phase_times = {}
-    t_sim0, iters0, steps0, err0 = sim.t, sim.metrics.iterations_sum, sim.metrics.steps, sim.metrics.err_avg_sum
+    t_sim0, iters0, err0 = sim.t, sim.metrics.iterations_sum, sim.metrics.err_avg_sum
     start = time.perf_counter()
     sv._lap_start = start
     for _ in range(steps):
@@ -215,7 +215,9 @@ def scaling_chart(rows: list[dict], path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for dim in (2, 3):
         for solver, marker in (("wcsph", "o"), ("pcisph", "s")):
-            pts = sorted((r["fluid_particles"], r["ms_per_step"]) for r in rows if r["dim"] == dim and r["solver"] == solver)
+            pts = sorted(
+                (r["fluid_particles"], r["ms_per_step"]) for r in rows if r["dim"] == dim and r["solver"] == solver
+            )
             if pts:
                 n, ms = np.array(pts).T
                 ax.loglog(n, ms, marker=marker, label=f"{solver.upper()} {dim}D")

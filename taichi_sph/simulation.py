@@ -53,10 +53,10 @@ def particle_mass(scene) -> float:
 
 
 class Simulation:
-    def __init__(self, scene, solver: str | None = None, deterministic: bool = True, health: Health = Health()):
+    def __init__(self, scene, solver: str | None = None, deterministic: bool = True, health: Health | None = None):
         self.scene = scene
         self.solver_name = solver or scene.solver
-        self.health = health
+        self.health = health = health or Health()
         boundary = make_boundary(scene)
         x_fluid, x_wall = fluid_positions(scene), boundary.positions()
         state = ParticleState(scene.dim, len(x_fluid), len(x_wall))
@@ -297,4 +297,4 @@ def _resolve(sim, path: str):
     return obj
 
 
-__all__ = ["Simulation", "SOLVERS", "Diverged"]
+__all__ = ["SOLVERS", "Diverged", "Simulation"]

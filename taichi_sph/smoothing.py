@@ -10,7 +10,6 @@ Each kernel offers ``value(r)`` with r = |r_ij|, ``grad(r_ij)`` = grad_i W(r_ij)
 cubic spline, the spiky kernel for the Mueller set).
 """
 
-
 import math
 
 import taichi as ti
@@ -89,7 +88,7 @@ def lattice_sums(W, dim: int, spacing: float) -> dict:
     """Sums over the neighbours j of a particle at the origin of a full square lattice:
     ``value`` = sum_j W_ij (self included), ``grad_sq`` = |sum_j grad W_ij|^2,
     ``grad_dot`` = sum_j grad W_ij . grad W_ij (PCISPH's prototype particle)."""
-    k = int(math.ceil(W.h / spacing))
+    k = math.ceil(W.h / spacing)
 
     @ti.kernel
     def _sums() -> ti.types.vector(3, float):

@@ -189,7 +189,6 @@ class Solver:
     @ti.func
     def _after_density(self, i):
         """Per-particle work fused into the density pass (WCSPH: its equation of state)."""
-        pass
 
     @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):

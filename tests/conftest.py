@@ -8,8 +8,8 @@ import warnings
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 warnings.filterwarnings("ignore", message=".*getdefaultlocale.*", category=DeprecationWarning)
 
-import pytest  # noqa: E402
-import taichi as ti  # noqa: E402
+import pytest
+import taichi as ti
 
 ti.init(arch=ti.cpu, default_fp=ti.f32, offline_cache=True, log_level=ti.WARN)
 

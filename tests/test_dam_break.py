@@ -5,10 +5,9 @@ import math
 
 import numpy as np
 import pytest
+from helpers import run_scene
 
 from taichi_sph.validation import GATE_SHIFT_T, front_error, load_reference
-
-from helpers import run_scene
 
 A = 0.5  # m, column width
 G = 9.81

@@ -63,7 +63,9 @@ def iterations_per_step(scene, steps):
 def test_min_and_max_iterations_respected(small_dam):
     import dataclasses
 
-    scene = dataclasses.replace(small_dam, pcisph=dataclasses.replace(small_dam.pcisph, min_iterations=4, max_iterations=7))
+    scene = dataclasses.replace(
+        small_dam, pcisph=dataclasses.replace(small_dam.pcisph, min_iterations=4, max_iterations=7)
+    )
     sim, its = iterations_per_step(scene, 30)
     assert min(its) >= 4 and max(its) <= 7
     assert sim.metrics.iterations_max == max(its)

@@ -2,14 +2,14 @@
 
 import pytest
 
-from taichi_sph.scene import SceneError, list_scenes, load_scene, parse_override, parse_scene
 from taichi_sph.particles import fluid_positions
+from taichi_sph.scene import SceneError, list_scenes, load_scene, parse_override, parse_scene
 
 
 def test_shipped_scenes_load_with_expected_sizes():
     scenes = list_scenes()
     for name in ("dam_break", "dam_break_2d", "still_water", "still_water_2d"):
-        assert name in scenes and scenes[name]
+        assert scenes.get(name)
     db3 = load_scene("dam_break")
     assert db3.dim == 3 and db3.tank.size == (2.0, 1.2, 0.5)
     assert db3.gravity == (0.0, -9.81, 0.0) and db3.fluid_height == 1.0  # y is up in 3D too

@@ -3,11 +3,10 @@ solvers, with boundary particles (Akinci et al. 2012)."""
 
 import numpy as np
 import pytest
+from helpers import run_scene
 
 from taichi_sph.scene import UP_AXIS
 from taichi_sph.validation import hydrostatic_fit
-
-from helpers import run_scene
 
 SETTLE_S = 1.0  # s of simulated time before measuring
 
