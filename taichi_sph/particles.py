@@ -8,6 +8,8 @@ density sum ``rho_i = sum_j m_j W_ij`` is one formula for both kinds.
 No solver data lives here: methods keep their own fields.
 """
 
+import math
+
 import numpy as np
 import taichi as ti
 
@@ -22,12 +24,14 @@ def block_lattice(lo, hi, spacing: float) -> np.ndarray:
 
 
 def fluid_positions(scene) -> np.ndarray:
-    """All fluid blocks on one lattice of spacing 2r anchored at the tank origin."""
+    """All fluid blocks on one lattice of spacing 2r anchored at the tank origin; a block
+    holds the whole lattice cells that fit in it (never a particle closer than r to its
+    faces, so fluid next to a wall does not overlap the wall's particles)."""
     d = 2.0 * scene.particles.radius
     pts = []
     for b in scene.blocks:
-        lo = [round(v / d) * d for v in b.min]
-        hi = [max(round(v / d) * d, lo_i + d) for v, lo_i in zip(b.max, lo)]
+        lo = [math.ceil(v / d - 1e-6) * d for v in b.min]
+        hi = [max(math.floor(v / d + 1e-6) * d, lo_i + d) for v, lo_i in zip(b.max, lo)]
         pts.append(block_lattice(lo, hi, d))
     x = np.concatenate(pts)
     key = np.round(x / d * 2).astype(np.int64)  # overlapping blocks share lattice points

@@ -15,7 +15,7 @@ import numpy as np
 CASES = {  # name: (scene, particle radius in m)
     "2d_5k": ("dam_break_2d", 0.005),
     "2d_20k": ("dam_break_2d", 0.0025),
-    "3d_21k": ("dam_break", 0.0114),
+    "3d_21k": ("dam_break", 0.011),
     "3d_101k": ("dam_break", 0.00665),
 }
 QUICK_CASES = ("2d_5k", "3d_21k")
@@ -171,13 +171,20 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
 
 def run_perf(cases, solvers=("wcsph", "pcisph"), steps: int = 60, warmup: int = 20, log=print) -> list[dict]:
     from .scene import load_scene
+    from .solver import Diverged
 
     rows = []
     for case in cases:
         scene_name, radius = CASES[case]
         scene = load_scene(scene_name, {"particles.radius": radius})
         for solver in solvers:
-            row = {"case": case, **measure(scene, solver, steps, warmup)}
+            try:
+                row = {"case": case, "status": "ok", **measure(scene, solver, steps, warmup)}
+            except Diverged as exc:  # a result, not a crash
+                row = {"case": case, "solver": solver, "status": "diverged", "reason": str(exc)}
+                log(f"{case:8s} {solver:6s} diverged: {exc}")
+                rows.append(row)
+                continue
             peer = PEER.get((case, solver))
             if peer:
                 row["peer_wall_s_per_sim_s"], row["peer_particle_steps_per_s"] = peer
@@ -221,9 +228,10 @@ def scaling_chart(rows: list[dict], path) -> None:
             if pts:
                 n, ms = np.array(pts).T
                 ax.loglog(n, ms, marker=marker, label=f"{solver.upper()} {dim}D")
-    all_n = np.array([r["fluid_particles"] for r in rows], float)
+    ok = [r for r in rows if r["status"] == "ok"]
+    all_n = np.array([r["fluid_particles"] for r in ok], float)
     if len(all_n):
-        ref = min(rows, key=lambda r: r["fluid_particles"])
+        ref = min(ok, key=lambda r: r["fluid_particles"])
         guide = np.array([all_n.min(), all_n.max()])
         ax.loglog(guide, ref["ms_per_step"] * guide / ref["fluid_particles"], "k--", lw=1, label="slope 1")
     ax.set_xlabel("fluid particles")
