@@ -20,7 +20,6 @@ from .particles import ParticleState
 from .smoothing import make_kernel
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
-STAT_FIELDS = ("v_max", "a_max", "err_sum", "err_max", "non_finite", "outside")
 
 
 @dataclass(frozen=True)
