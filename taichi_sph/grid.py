@@ -29,6 +29,7 @@ HASH_PRIMES = (73856093, 19349663, 83492791)
 
 
 DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
+X_SPLIT = 2  # linear hash: cells along x are support / X_SPLIT wide
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
 
 
@@ -82,8 +83,12 @@ class HashGrid:
         self, capacity: int, dim: int, support: float, deterministic: bool = True, max_neighbors: int = 32, domain=None
     ):
         self.dim, self.capacity = dim, capacity
-        self.cell_size = support
         self.h2 = support * support
+        self.linear = domain is not None
+        # With the linear hash, cells are X_SPLIT times narrower along x: a row of cells
+        # is one slot range whose ends can then be trimmed to the support sphere.
+        split = X_SPLIT if self.linear else 1
+        self.cell_size = (support / split,) + (support,) * (dim - 1)  # m, edge per axis
         self.table_size = _next_pow2(2 * capacity)
         self.n_blocks = self.table_size // SCAN_BLOCK
         self.deterministic = deterministic
@@ -102,9 +107,8 @@ class HashGrid:
         self.n_moving = ti.field(ti.i32, ())  # ids from here on are static (walls)
         on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
-        self.linear = domain is not None
         if self.linear:
-            cells = [math.ceil(L / support) + 2 * DOMAIN_MARGIN for L in domain]
+            cells = [math.ceil(L / h) + 2 * DOMAIN_MARGIN for L, h in zip(domain, self.cell_size)]
             self.strides = tuple(int(np.prod(cells[:d])) for d in range(dim))
         self.flag = ti.field(ti.i32, capacity)
         self.flag_start = ti.field(ti.i32, capacity + 1)
@@ -113,7 +117,10 @@ class HashGrid:
 
     @ti.func
     def cell_of(self, x):
-        return ti.floor(x / self.cell_size, ti.i32)
+        c = ti.Vector.zero(ti.i32, self.dim)
+        for d in ti.static(range(self.dim)):
+            c[d] = ti.floor(x[d] / self.cell_size[d], ti.i32)
+        return c
 
     @ti.func
     def hash(self, c):
@@ -274,26 +281,34 @@ class HashGrid:
 
     @ti.func
     def _scan_rows(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
-        """With the linear hash, the three cells of a row along x have consecutive slots:
-        one range of the sorted ids covers them (unless the row wraps the table)."""
+        """With the linear hash, the cells of a row along x have consecutive slots: one
+        range of the sorted ids covers them (unless the row wraps the table). Each row is
+        trimmed along x to where the support sphere reaches it."""
         xi = x[i]
         c = self.cell_of(xi)
         for offset in ti.grouped(ti.ndrange(*((-1, 2),) * (self.dim - 1))):
             lo = c
-            lo[0] -= 1
+            gap2 = 0.0  # squared distance from x_i to the row, across it
             for d in ti.static(range(1, self.dim)):
                 lo[d] += offset[d - 1]
-            hi = lo
-            hi[0] += 2
-            s = self.hash(lo)
-            if s + 2 < self.table_size:
-                self._scan_slots(i, xi, x, s, s + 3, lo, hi, visit, acc)
-            else:
-                for k in range(3):
-                    cc = lo
-                    cc[0] += k
-                    t = self.hash(cc)
-                    self._scan_slots(i, xi, x, t, t + 1, cc, cc, visit, acc)
+                h = self.cell_size[d]
+                gap = ti.max(lo[d] * h - xi[d], xi[d] - (lo[d] + 1) * h, 0.0)
+                gap2 += gap * gap
+            if gap2 < self.h2:
+                half = ti.sqrt(self.h2 - gap2)
+                lo[0] = ti.floor((xi[0] - half) / self.cell_size[0], ti.i32)
+                hi = lo
+                hi[0] = ti.floor((xi[0] + half) / self.cell_size[0], ti.i32)
+                n_cells = hi[0] - lo[0] + 1
+                s = self.hash(lo)
+                if s + n_cells <= self.table_size:
+                    self._scan_slots(i, xi, x, s, s + n_cells, lo, hi, visit, acc)
+                else:
+                    for k in range(n_cells):
+                        cc = lo
+                        cc[0] += k
+                        t = self.hash(cc)
+                        self._scan_slots(i, xi, x, t, t + 1, cc, cc, visit, acc)
 
     @ti.func
     def _scan_slots(self, i, xi, x: ti.template(), s0, s1, lo, hi, visit: ti.template(), acc: ti.template()):
