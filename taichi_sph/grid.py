@@ -1,13 +1,14 @@
 """Hashed uniform grid rebuilt each step by a counting sort, and the ONE neighbour loop.
 
-Cells have the support radius as edge, so neighbours of a particle lie in the 3^dim
-cells around its own. A cell maps to one of ``table_size`` slots (twice the particle
-count, a power of two) by a spatial hash. With a known domain (the tank) the hash is
-the cell's index in a box around it, x fastest, modulo the table size: cells close in
-space get close slots, so particles reordered by slot are ordered in space
-(``compute_order``). Without one it is Teschner et al.'s (2003) prime XOR hash. Particles of
-two cells that share a slot are told apart by the cell coordinates stored per
-particle, so no neighbour is visited twice.
+Cells have the support radius as edge (half that along x with the linear hash), so
+neighbours of a particle lie in the rows of cells around its own. A cell maps to one
+of ``table_size`` slots (twice the particle count, a power of two) by a spatial hash.
+With a known domain (the tank) the hash is the cell's index in a box around it, x
+fastest, modulo the table size: cells close in space get close slots, so particles
+reordered by slot are ordered in space (``compute_order``). Without one it is
+Teschner et al.'s (2003) prime XOR hash. Particles of two cells that share a slot are
+told apart by the cell coordinates stored per particle, so no neighbour is visited
+twice.
 
 After the sort, each particle's neighbours within the support are written once into a
 list of ``max_neighbors`` slots, so every later pass of the step (and each PCISPH

@@ -11,6 +11,7 @@ numbers (SPlisHSPlasH 2.19 on a 2-core machine, issue 7) are printed beside ours
 import time
 
 import numpy as np
+import taichi as ti
 
 CASES = {  # name: (scene, particle radius in m)
     "2d_5k": ("dam_break_2d", 0.005),
@@ -54,14 +55,11 @@ def field_bytes(*owners) -> int:
 def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
     """ms per pass, each run alone ``repeats`` times on the current state (a step fuses
     them into two kernels, so this includes one kernel launch per pass)."""
-    import taichi as ti
-
     sv = sim.solver
-    n, nf = sv.state.n, sv.n_fluid
     dt, g = sim.dt, sv.gravity_scale
     delta = sv.delta(dt) if hasattr(sv, "delta") else 0.0
     runs = {
-        "grid rebuild": lambda: _build_pass(sv, n, nf),
+        "grid rebuild": lambda: _grid_pass(sv),
         "density": lambda: _density_pass(sv),
         "non-pressure forces": lambda: _nonpressure_pass(sv, sv.viscosity, sv.boundary_viscosity, g),
         "pressure (WCSPH: all; PCISPH: one iteration)": (
@@ -80,54 +78,24 @@ def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
     return out
 
 
-def _kernels():
-    import taichi as ti
-
-    @ti.kernel
-    def build(sv: ti.template(), n: ti.i32, nf: ti.i32):
-        sv.grid.build_pass(sv.state.x, n, nf)
-        if ti.static(sv.state.n_boundary > 0):
-            sv.grid.transpose_pass(sv.state.x, n, nf)
-
-    @ti.kernel
-    def density(sv: ti.template()):
-        sv.density_pass(sv.state.x, sv.state.rho)
-
-    @ti.kernel
-    def nonpressure(sv: ti.template(), nu: float, nu_b: float, g: float):
-        sv.nonpressure_pass(nu, nu_b, g)
-
-    @ti.kernel
-    def pressure(sv: ti.template(), dt: float, g: float):
-        sv.pressure_pass(dt, g)
-
-    return build, density, nonpressure, pressure
+@ti.kernel
+def _grid_pass(sv: ti.template()):
+    sv.grid_pass()
 
 
-_K = None
+@ti.kernel
+def _density_pass(sv: ti.template()):
+    sv.density_pass(sv.state.x, sv.state.rho)
 
 
-def _build_pass(sv, n, nf):
-    _k()[0](sv, n, nf)
+@ti.kernel
+def _nonpressure_pass(sv: ti.template(), nu: float, nu_b: float, g: float):
+    sv.nonpressure_pass(nu, nu_b, g)
 
 
-def _density_pass(sv):
-    _k()[1](sv)
-
-
-def _nonpressure_pass(sv, nu, nu_b, g):
-    _k()[2](sv, nu, nu_b, g)
-
-
-def _pressure_pass(sv, dt, g):
-    _k()[3](sv, dt, g)
-
-
-def _k():
-    global _K
-    if _K is None:
-        _K = _kernels()
-    return _K
+@ti.kernel
+def _pressure_pass(sv: ti.template(), dt: float, g: float):
+    sv.pressure_pass(dt, g)
 
 
 def measure(scene, solver: str, steps: int, warmup: int) -> dict:

@@ -112,12 +112,18 @@ class Solver:
         """Grid and neighbour lists, density, non-pressure acceleration, then the solver's
         ``pressure_pass`` (WCSPH: all of its pressure work; PCISPH: the first prediction)."""
         s = self.state
-        self.grid.build_pass(s.x, s.n, self.n_fluid)
-        if ti.static(s.n_boundary > 0):
-            self.grid.transpose_pass(s.x, s.n, self.n_fluid)
+        self.grid_pass()
         self.density_pass(s.x, s.rho)
         self.nonpressure_pass(nu, nu_b, g_scale)
         self.pressure_pass(dt, g_scale)
+
+    @ti.func
+    def grid_pass(self):
+        """Sort and neighbour lists at the current positions; walls' lists transposed."""
+        s = self.state
+        self.grid.build_pass(s.x, s.n, self.n_fluid)
+        if ti.static(s.n_boundary > 0):
+            self.grid.transpose_pass(s.x, s.n, self.n_fluid)
 
     @ti.func
     def pressure_pass(self, dt, g_scale):
