@@ -78,6 +78,7 @@ class ParticleWalls:
     def extrapolate_pass(self, g_scale):
         """p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, >= 0."""
         s = self.solver.state
+        ti.loop_config(serialize=self.solver.grid.serial_passes)
         for b in range(self.solver.n_fluid, s.n):
             acc = ti.Vector([0.0, 0.0, 0.0, g_scale])
             self.solver.grid.for_each_neighbor(b, s.x, self._visit_pressure, acc)

@@ -5,15 +5,19 @@ neighbours of a particle lie in the rows of cells around its own. A cell maps to
 of ``table_size`` slots (twice the particle count, a power of two) by a spatial hash.
 With a known domain (the tank) the hash is the cell's index in a box around it, x
 fastest, modulo the table size: cells close in space get close slots, so particles
-reordered by slot are ordered in space (``compute_order``). Without one it is
-Teschner et al.'s (2003) prime XOR hash. Particles of two cells that share a slot are
-told apart by the cell coordinates stored per particle, so no neighbour is visited
-twice.
+reordered by slot are ordered in space (``compute_order``). A particle outside the box
+counts as in the nearest edge cell, whose extent is taken as unbounded. When the box
+has no more cells than the table has slots (every shipped scene), no two cells share a
+slot. Otherwise, and without a domain (Teschner et al.'s 2003 prime XOR hash), the
+particles of two cells sharing a slot are told apart by cell coordinates stored per
+particle, so no neighbour is visited twice.
 
 After the sort, each particle's neighbours within the support are written once into a
 list of ``max_neighbors`` slots, so every later pass of the step (and each PCISPH
 iteration) walks a short list instead of 3^dim cells. A particle with more neighbours
-than slots is never truncated: its passes scan the cells instead.
+than slots is never truncated: its passes scan the cells instead. The loop that fills
+a list also hands it, still in cache, to the caller's per-particle hook (the solvers'
+density).
 
 The grid takes positions as an argument and knows nothing of particle state: PCISPH
 evaluates its predicted densities at predicted positions over the lists built from the
@@ -32,6 +36,10 @@ HASH_PRIMES = (73856093, 19349663, 83492791)
 DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
 X_SPLIT = 2  # linear hash: cells along x are support / X_SPLIT wide
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
+# Particles up to which the CPU runs every per-particle pass on one thread. A parallel
+# loop costs 60-110 us of thread-pool wake-up on the 2-core test machine whatever its
+# length (15 us serial, measured); a step has about ten of them.
+SERIAL_PASSES_MAX = 12_000
 
 
 @ti.func
@@ -96,10 +104,10 @@ class HashGrid:
         self.count = ti.field(ti.i32, self.table_size)
         self.start = ti.field(ti.i32, self.table_size + 1)
         self.block_sum = ti.field(ti.i32, self.n_blocks)
-        self.cell = ti.Vector.field(dim, ti.i32, capacity)  # cell of each particle at build
         self.slot = ti.field(ti.i32, capacity)
         self.rank = ti.field(ti.i32, capacity)  # position of a particle within its slot
         self.sorted_id = ti.field(ti.i32, capacity)  # particle ids ordered by slot
+        self.sorted_x = ti.Vector.field(dim, float, capacity)  # their positions at the build
         self.max_neighbors = max_neighbors
         self.n_neighbors = ti.field(ti.i32, capacity)  # true count, may exceed max_neighbors
         self.neighbors = ti.field(ti.i32, (capacity, max_neighbors))
@@ -108,9 +116,16 @@ class HashGrid:
         self.n_moving = ti.field(ti.i32, ())  # ids from here on are static (walls)
         on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
+        self.serial_passes = on_cpu and capacity <= SERIAL_PASSES_MAX  # see SERIAL_PASSES_MAX
+        self.distinct_slots = False  # whether no two cells share a slot
         if self.linear:
             cells = [math.ceil(L / h) + 2 * DOMAIN_MARGIN for L, h in zip(domain, self.cell_size)]
             self.strides = tuple(int(np.prod(cells[:d])) for d in range(dim))
+            self.cell_lo = (-DOMAIN_MARGIN,) * dim  # first and last cell of the box per axis
+            self.cell_hi = tuple(c - DOMAIN_MARGIN - 1 for c in cells)
+            self.distinct_slots = int(np.prod(cells)) <= self.table_size
+        if not self.distinct_slots:
+            self.cell = ti.Vector.field(dim, ti.i32, capacity)  # cell of each particle at build
         self.flag = ti.field(ti.i32, capacity)
         self.flag_start = ti.field(ti.i32, capacity + 1)
         self.flag_block_sum = ti.field(ti.i32, max(1, -(-capacity // SCAN_BLOCK)))
@@ -121,6 +136,8 @@ class HashGrid:
         c = ti.Vector.zero(ti.i32, self.dim)
         for d in ti.static(range(self.dim)):
             c[d] = ti.floor(x[d] / self.cell_size[d], ti.i32)
+            if ti.static(self.linear):  # outside the box: its edge cell
+                c[d] = ti.min(ti.max(c[d], self.cell_lo[d]), self.cell_hi[d])
         return c
 
     @ti.func
@@ -139,13 +156,11 @@ class HashGrid:
 
         Particles from ``n_moving`` on are static (walls): they need only their moving
         neighbours, so their lists are the moving particles' lists transposed, not a
-        second scan of the cells. Solvers call ``build_pass`` / ``transpose_pass`` inside
-        their own kernels instead (one kernel launch per step costs less than several)."""
+        second scan of the cells. Solvers call ``build_pass`` inside their own kernels
+        instead (one kernel launch per step costs less than several)."""
         n_moving = n if n_moving is None else n_moving
         self.last_n = n
         self._build(x, n, n_moving)
-        if n_moving < n:
-            self._transpose(x, n, n_moving)
 
     @property
     def most_neighbors(self) -> int:
@@ -154,14 +169,16 @@ class HashGrid:
 
     @ti.kernel
     def _build(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
-        self.build_pass(x, n, n_moving)
-
-    @ti.kernel
-    def _transpose(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
-        self.transpose_pass(x, n, n_moving)
+        self.build_pass(x, n, n_moving, self.no_hook)
 
     @ti.func
-    def build_pass(self, x: ti.template(), n, n_moving):
+    def no_hook(self, i):
+        pass
+
+    @ti.func
+    def build_pass(self, x: ti.template(), n, n_moving, on_list: ti.template()):
+        """The sort, then for each moving particle i: its list, the walls in it told
+        (transposition), and ``on_list(i)``; last, each wall's list put in order."""
         # The within-slot rank comes from an atomic counter: counted by one thread, it does
         # not depend on timing, so neighbour sums run in the same order and runs are
         # bit-identical (deterministic). On the CPU the whole sort is serial: serial loops
@@ -192,23 +209,25 @@ class HashGrid:
                 for i in range(n):
                     self._count_one(x, i)
             exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
+        ti.loop_config(serialize=self.serial_passes)
         for i in range(n):
-            self.sorted_id[self.start[self.slot[i]] + self.rank[i]] = i
+            k = self.start[self.slot[i]] + self.rank[i]
+            self.sorted_id[k] = i
+            self.sorted_x[k] = x[i]
             if i >= n_moving:
                 self.n_neighbors[i] = 0
         most = 0
+        ti.loop_config(serialize=self.serial_passes)
         for i in range(n_moving):
-            acc = ti.Vector([0, i])
-            self.scan_cells(i, x, self._visit_fill, acc)
-            self.n_neighbors[i] = acc[0]
-            ti.atomic_max(most, acc[0])
+            count = self._fill_list(i, x)
+            self.n_neighbors[i] = count
+            ti.atomic_max(most, count)
+            if n_moving < n:
+                acc = ti.Vector([n_moving])
+                self.for_each_neighbor(i, x, self._visit_transpose, acc)
+            on_list(i)
         self.most[None] = most
-
-    @ti.func
-    def transpose_pass(self, x: ti.template(), n, n_moving):
-        for i in range(n_moving):
-            acc = ti.Vector([n_moving])
-            self.for_each_neighbor(i, x, self._visit_transpose, acc)
+        ti.loop_config(serialize=self.serial_passes)
         for b in range(n_moving, n):  # sort each short list: the order must not depend on threads
             m = ti.min(self.n_neighbors[b], self.max_neighbors)
             for k in range(1, m):
@@ -244,9 +263,34 @@ class HashGrid:
     def _count_one(self, x: ti.template(), i):
         c = self.cell_of(x[i])
         s = self.hash(c)
-        self.cell[i] = c
+        if ti.static(not self.distinct_slots):
+            self.cell[i] = c
         self.slot[i] = s
         self.rank[i] = ti.atomic_add(self.count[s], 1)
+
+    @ti.func
+    def _fill_list(self, i, x: ti.template()):
+        """Write i's neighbours into its list; returns their number (may exceed the slots)."""
+        acc = ti.Vector([0, i])
+        if ti.static(self.distinct_slots):
+            self._scan_rows(i, x, self._visit_fill, acc, fill=True)
+        else:
+            self.scan_cells(i, x, self._visit_fill, acc)
+        return acc[0]
+
+    @ti.func
+    def _fill_slots(self, i, xi, s0, s1, acc: ti.template()):
+        """``_visit_fill`` for the particles of slots s0..s1-1, read in slot order from
+        ``sorted_x`` (only with distinct slots: no cell test needed)."""
+        count = acc[0]
+        for k in range(self.start[s0], self.start[s1]):
+            if (xi - self.sorted_x[k]).norm_sqr() < self.h2:
+                j = self.sorted_id[k]
+                if j != i:
+                    if count < self.max_neighbors:
+                        self.neighbors[i, count] = j
+                    count += 1
+        acc[0] = count
 
     @ti.func
     def _visit_fill(self, i, j, r_ij, acc: ti.template()):
@@ -281,28 +325,35 @@ class HashGrid:
                 self._scan_slots(i, xi, x, s, s + 1, cc, cc, visit, acc)
 
     @ti.func
-    def _scan_rows(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
+    def _scan_rows(self, i, x: ti.template(), visit: ti.template(), acc: ti.template(), fill: ti.template() = False):
         """With the linear hash, the cells of a row along x have consecutive slots: one
         range of the sorted ids covers them (unless the row wraps the table). Each row is
-        trimmed along x to where the support sphere reaches it."""
+        trimmed along x to where the support sphere reaches it; rows beyond the box are
+        skipped, its edge rows reach to infinity. ``fill``: fill i's list (``_fill_slots``)."""
         xi = x[i]
         c = self.cell_of(xi)
         for offset in ti.grouped(ti.ndrange(*((-1, 2),) * (self.dim - 1))):
             lo = c
             gap2 = 0.0  # squared distance from x_i to the row, across it
+            in_box = True
             for d in ti.static(range(1, self.dim)):
                 lo[d] += offset[d - 1]
                 h = self.cell_size[d]
-                gap = ti.max(lo[d] * h - xi[d], xi[d] - (lo[d] + 1) * h, 0.0)
+                below = ti.select(lo[d] > self.cell_lo[d], lo[d] * h - xi[d], 0.0)
+                above = ti.select(lo[d] < self.cell_hi[d], xi[d] - (lo[d] + 1) * h, 0.0)
+                gap = ti.max(below, above, 0.0)
                 gap2 += gap * gap
-            if gap2 < self.h2:
+                in_box = in_box and self.cell_lo[d] <= lo[d] <= self.cell_hi[d]
+            if in_box and gap2 < self.h2:
                 half = ti.sqrt(self.h2 - gap2)
-                lo[0] = ti.floor((xi[0] - half) / self.cell_size[0], ti.i32)
+                lo[0] = self._clamp_x(ti.floor((xi[0] - half) / self.cell_size[0], ti.i32))
                 hi = lo
-                hi[0] = ti.floor((xi[0] + half) / self.cell_size[0], ti.i32)
+                hi[0] = self._clamp_x(ti.floor((xi[0] + half) / self.cell_size[0], ti.i32))
                 n_cells = hi[0] - lo[0] + 1
                 s = self.hash(lo)
-                if s + n_cells <= self.table_size:
+                if ti.static(fill):
+                    self._fill_slots(i, xi, s, s + n_cells, acc)
+                elif s + n_cells <= self.table_size:
                     self._scan_slots(i, xi, x, s, s + n_cells, lo, hi, visit, acc)
                 else:
                     for k in range(n_cells):
@@ -312,13 +363,19 @@ class HashGrid:
                         self._scan_slots(i, xi, x, t, t + 1, cc, cc, visit, acc)
 
     @ti.func
+    def _clamp_x(self, c):
+        return ti.min(ti.max(c, self.cell_lo[0]), self.cell_hi[0])
+
+    @ti.func
     def _scan_slots(self, i, xi, x: ti.template(), s0, s1, lo, hi, visit: ti.template(), acc: ti.template()):
         """Visit the particles of slots s0..s1-1 that lie in cells lo..hi (inclusive box)."""
         for k in range(self.start[s0], self.start[s1]):
             j = self.sorted_id[k]
             r_ij = xi - x[j]
             if r_ij.norm_sqr() < self.h2 and j != i:
-                cj = self.cell[j]
-                in_box = all(cj >= lo) and all(cj <= hi)
+                in_box = True
+                if ti.static(not self.distinct_slots):
+                    cj = self.cell[j]
+                    in_box = all(cj >= lo) and all(cj <= hi)
                 if in_box and (i < self.n_moving[None] or j < self.n_moving[None]):
                     visit(i, j, r_ij, acc)

@@ -100,8 +100,9 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     ) * fp + 3 * INT  # state: x v a + reorder scratch, rho p m + scratch; n_neighbors id + scratch
     per_particle += dim * fp  # solver: a_p
     if (solver or scene.solver) == "pcisph":
-        per_particle += (dim + 1) * fp  # x_pred, rho_pred
-    per_particle += (dim + 7) * INT  # grid: cell, slot, rank, sorted_id, n_neighbors, flag, flag_start, order
+        per_particle += (dim + 2) * fp  # x_pred, rho_pred, p_applied
+    per_particle += (dim + 7) * INT  # grid: cell (shared slots), slot, rank, sorted_id, n_neighbors, flags, order
+    per_particle += dim * fp  # grid: sorted_x
     per_particle += neighbor_slots(dim, scene.particles.support_factor) * INT  # grid: neighbour lists
     table = _table_size(n)
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum

@@ -6,6 +6,13 @@ current pressure acceleration; rho* by the shared density pass at x*; p += delta
 ``min_iterations`` ran, stopping at ``max_iterations``. delta (eq. 8) is evaluated once
 on a prototype particle with a filled lattice neighbourhood and scales as 1/dt^2.
 The report's fixed 3 iterations is min_iterations = max_iterations = 3.
+
+One change of order, ``final_check`` (default): Algorithm 1 computes one more pressure
+force after the last measured error and advances with it, unchecked; here the loop
+ends right after measuring, so the step advances to the very x* whose error met the
+tolerance (an iteration is still one pressure force applied; the first error is
+measured on the prediction without pressure). ``final_check = false`` is the paper's
+order.
 """
 
 import math
@@ -20,14 +27,17 @@ from .solver import Solver
 class PCISPH(Solver):
     name = "pcisph"
     uses_sound_speed = False  # the step is bounded by velocity and force only
+    iterates = True
 
     def __init__(self, scene, state, boundary, deterministic: bool = True):
         super().__init__(scene, state, boundary, deterministic)
         self.params = scene.pcisph
+        self.final_check = self.params.final_check
         self.clamp = self.params.clamp_pressure
         n = max(state.n, 1)
         self.x_pred = ti.Vector.field(self.dim, float, n)
         self.rho_pred = ti.field(float, n)
+        self.p_applied = ti.field(float, n)  # p before the last update: the one whose force moved x*
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
@@ -47,59 +57,126 @@ class PCISPH(Solver):
 
     def solve_pressure(self, dt: float) -> None:
         """The step's first kernel reset p (or kept it: warm start) and made the first
-        prediction (``pressure_pass``); each call of ``_iterate`` is one iteration."""
+        prediction (``forces_pass``); each call of ``_iterate`` is one iteration. With
+        every pass on one thread (small scenes on the CPU) the loop runs in one kernel."""
         tol = self.params.tolerance / 100.0
-        use_max = self.params.error_measure == "max"
         delta = self.delta(dt)
-        iterations, error = 0, math.inf
-        while (error > tol or iterations < self.params.min_iterations) and iterations < self.params.max_iterations:
-            err_sum, err_max = self._iterate(delta, dt, self.gravity_scale)
-            error = err_max if use_max else err_sum / max(self.n_fluid, 1)
-            iterations += 1
+        lo, hi = self.params.min_iterations, self.params.max_iterations
+        g_scale = self.gravity_scale
+        if self.grid.serial_passes:
+            out = self._stats_out
+            self._iterate_in_kernel(delta, dt, g_scale, tol, lo, hi, out)
+            iterations, error = int(out[0]), float(out[1])
+        else:
+            iterations = 0
+            error = self._measure(delta) if self.final_check else math.inf
+            while (error > tol or iterations < lo) and iterations < hi:
+                error = self._iterate(delta, dt, g_scale)
+                iterations += 1
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
 
     @ti.func
-    def pressure_pass(self, dt, g_scale):
+    def forces_pass(self, nu, nu_b, g_scale, dt):
+        """Non-pressure acceleration and the first prediction in one loop: from the last
+        step's pressure (warm start) or, as Algorithm 1, from p = 0, so a_p = 0 and
+        nothing reads a neighbour's p (walls get theirs before the first use)."""
+        s = self.state
         if ti.static(self.params.warm_start):
             self.boundary.extrapolate_pass(g_scale)
-        else:
-            for i in range(self.state.n):  # walls too: the first prediction has no pressure at all
-                self.state.p[i] = 0.0
-        self.predict_pass(dt)
+        ti.loop_config(serialize=self.grid.serial_passes)
+        for i in range(self.n_fluid):
+            s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
+            a_p = ti.Vector.zero(float, self.dim)
+            if ti.static(self.params.warm_start):
+                a_p = self.pressure_accel_at(i, s.x)
+            else:
+                s.p[i] = 0.0
+            self._predict_one(i, a_p, dt)
 
     @ti.kernel
-    def _iterate(self, delta: float, dt: float, g_scale: float) -> ti.types.vector(2, float):
-        """rho* at x*, p += delta (rho* - rho0); wall pressure; a_p and the next x*."""
+    def _measure(self, delta: float) -> float:
+        return self.measure(delta)
+
+    @ti.kernel
+    def _iterate(self, delta: float, dt: float, g_scale: float) -> float:
+        return self.iteration(delta, dt, g_scale)
+
+    @ti.kernel
+    def _iterate_in_kernel(
+        self, delta: float, dt: float, g_scale: float, tol: float, lo: ti.i32, hi: ti.i32, out: ti.types.ndarray()
+    ):
+        """The loop of ``solve_pressure`` as one serial task; out[0:2] = iterations, error."""
+        iterations, error = 0, ti.math.inf
+        if ti.static(self.final_check):
+            error = self.measure(delta)
+        while (error > tol or iterations < lo) and iterations < hi:
+            error = self.iteration(delta, dt, g_scale)
+            iterations += 1
+        out[0], out[1] = iterations, error
+
+    @ti.func
+    def iteration(self, delta, dt, g_scale):
+        """One pressure force applied to the prediction: wall pressure, a_p and x* from
+        the current p, then rho* at x* and p += delta (rho* - rho0). Algorithm 1's order
+        (``final_check = false``) corrects first, so the step ends at an x* made by a
+        force computed after the last error was measured. Returns that error."""
+        error = 0.0
+        if ti.static(self.final_check):
+            self.boundary.extrapolate_pass(g_scale)
+            self.predict_pass(dt)
+            error = self.measure(delta)
+        else:
+            error = self.measure(delta)
+            self.boundary.extrapolate_pass(g_scale)
+            self.predict_pass(dt)
+        return error
+
+    @ti.func
+    def measure(self, delta):
+        """rho* at x*, p += delta (rho* - rho0); the density error: max or mean over
+        fluid of max(rho*/rho0 - 1, 0)."""
         err = self.correct_pass(delta)
-        self.boundary.extrapolate_pass(g_scale)
-        self.predict_pass(dt)
-        return err
+        error = err[0] / ti.max(self.n_fluid, 1)
+        if ti.static(self.params.error_measure == "max"):
+            error = err[1]
+        return error
 
     @ti.func
     def _p_over_rho2(self, j):
         return self.state.p[j] / (self.rho0 * self.rho0)  # the form delta is derived for
 
     @ti.func
+    def _after_integrate(self, i):
+        if ti.static(self.final_check):  # the last measure updated p once more: keep the p that acted
+            self.state.p[i] = self.p_applied[i]
+
+    @ti.func
     def predict_pass(self, dt):
         """a_p from the current pressure, then v* = v + dt (a + a_p), x* = x + dt v*."""
-        s = self.state
+        ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            a_p = self.pressure_accel_at(i, s.x)
-            self.a_p[i] = a_p
-            v = s.v[i] + dt * (s.a[i] + a_p)
-            x, _ = self.boundary.collide(s.x[i] + dt * v, v)
-            self.x_pred[i] = x
+            self._predict_one(i, self.pressure_accel_at(i, self.state.x), dt)
+
+    @ti.func
+    def _predict_one(self, i, a_p, dt):
+        s = self.state
+        self.a_p[i] = a_p
+        v = s.v[i] + dt * (s.a[i] + a_p)
+        x, _ = self.boundary.collide(s.x[i] + dt * v, v)
+        self.x_pred[i] = x
 
     @ti.func
     def correct_pass(self, delta):
         """rho* at x* by the shared density pass, then p += delta (rho* - rho0) (eq. 9);
         the sum and max over fluid of max(rho*/rho0 - 1, 0)."""
         err_sum, err_max = 0.0, 0.0
+        ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             rho_pred, _ = self.density_at(i, self.x_pred)
             self.rho_pred[i] = rho_pred
             rho_err = rho_pred - self.rho0
+            self.p_applied[i] = self.state.p[i]
             p = self.state.p[i] + delta * rho_err
             if ti.static(self.clamp):
                 p = ti.max(p, 0.0)

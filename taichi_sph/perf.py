@@ -80,12 +80,13 @@ def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
 
 @ti.kernel
 def _grid_pass(sv: ti.template()):
-    sv.grid_pass()
+    s = sv.state
+    sv.grid.build_pass(s.x, s.n, sv.n_fluid, sv.grid.no_hook)
 
 
 @ti.kernel
 def _density_pass(sv: ti.template()):
-    sv.density_pass(sv.state.x, sv.state.rho)
+    sv.density_pass()
 
 
 @ti.kernel

@@ -100,6 +100,10 @@ class PCISPH:
     max_iterations: int = 50
     clamp_pressure: bool = True  # negative pressure set to 0 (free surface)
     warm_start: bool = False  # start from the last step's pressure instead of 0 (not in the paper)
+    # true: the loop ends on the error of the positions the step advances to; false: as
+    # Algorithm 1, one more pressure force after the last measured error (unchecked; it
+    # blew up the 2D dam break at the corner impact, t = 0.53 s, with the default CFL)
+    final_check: bool = True
 
 
 @dataclass(frozen=True)

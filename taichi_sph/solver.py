@@ -1,10 +1,11 @@
 """The SPH time step, written once; pressure solvers override ``solve_pressure``.
 
-``step(dt)``: rebuild grid and neighbour lists -> density -> non-pressure acceleration
-(gravity, viscosity) -> ``solve_pressure(dt)`` -> symplectic Euler and walls, fused with
-one reduction for statistics and the health check. Each pass body is a per-particle
-``ti.func`` (``density_at``, ``pressure_accel_at``) so a solver can fuse passes that
-only read what the previous one wrote. The time step is the MIN of the CFL, force and viscous bounds
+``step(dt)``: rebuild grid and neighbour lists, each fluid particle's density computed
+as soon as its list is written -> non-pressure acceleration (gravity, viscosity) ->
+``solve_pressure(dt)`` -> symplectic Euler and walls, fused with one reduction for
+statistics and the health check. Each pass body is a per-particle ``ti.func``
+(``density_at``, ``nonpressure_at``, ``pressure_accel_at``) so a solver can fuse passes
+that only read what the previous one wrote (``forces_pass``). The time step is the MIN of the CFL, force and viscous bounds
 (Becker & Teschner 2007, eqs. 12-13; Monaghan 1992) times the scene's CFL number.
 """
 
@@ -12,6 +13,7 @@ import math
 import time
 from dataclasses import dataclass
 
+import numpy as np
 import taichi as ti
 
 from . import terms
@@ -49,6 +51,7 @@ class Diverged(RuntimeError):
 class Solver:
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound
+    iterates = False  # whether solve_pressure launches kernels between forces and integration
 
     def __init__(self, scene, state: ParticleState, boundary, deterministic: bool = True):
         self.scene, self.state, self.boundary = scene, state, boundary
@@ -75,6 +78,7 @@ class Solver:
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
+        self._stats_out = np.zeros(6)  # written by the integrating kernel (cheaper than a returned vector)
         boundary.bind(self)
 
     def prepare(self) -> None:
@@ -85,49 +89,64 @@ class Solver:
         self._reorder(0, self.n_fluid)
         self.grid.build(s.x, s.n, self.n_fluid)
         self.boundary.prepare(self)
-        self.compute_density(self.state.x, self.state.rho)  # rho, neighbour counts at t = 0
+        self.compute_density()  # rho, neighbour counts at t = 0
 
     # --- the step -------------------------------------------------------------
-    # A kernel launch with parallel loops costs ~0.1 ms on the CPU whatever it does, so
-    # passes are ti.funcs with one top-level loop each, composed into few kernels: a
-    # WCSPH step is two launches (forces, integrate), PCISPH adds one per iteration.
+    # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
+    # top-level parallel loop costs a thread-pool wake-up (see grid.SERIAL_PASSES_MAX).
+    # So passes are ti.funcs with one top-level loop each, composed into few kernels: a
+    # WCSPH step is one launch, PCISPH two plus one per iteration.
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt."""
-        self._lap("between steps")
-        self.gravity_scale = self.gravity_factor * self.gravity_ramp(t)
+        timed = self.phase_times is not None
+        if timed:
+            self._lap("between steps")
+        g_scale = self.gravity_scale = self.gravity_factor * self.gravity_ramp(t)
         self.steps_since_reorder += 1
         if self.steps_since_reorder >= REORDER_EVERY:  # by the last step's sort: close enough
             self._reorder(0, self.n_fluid)
-        self.grid.last_n = self.state.n
-        self._forces(self.viscosity, self.boundary_viscosity, self.gravity_scale, dt)
-        self._lap("grid, density, forces")
-        self.solve_pressure(dt)
-        self._lap("pressure iterations")
-        stats = self.integrate(dt)
-        self._lap("integrate")
-        return stats
+        out = self._stats_out
+        if not self.iterates:
+            self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out)
+            if timed:
+                self._lap("grid, density, forces, integrate")
+        else:
+            self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt)
+            if timed:
+                self._lap("grid, density, forces")
+            self.solve_pressure(dt)
+            if timed:
+                self._lap("pressure iterations")
+            self._integrate_and_reduce(dt, out)
+            if timed:
+                self._lap("integrate")
+        v_max, a_max, err_sum, err_max, bad, outside = out.tolist()
+        return StepStats(v_max, a_max, err_sum / max(self.n_fluid, 1), err_max, int(bad), int(outside))
+
+    @ti.kernel
+    def _whole_step(self, nu: float, nu_b: float, g_scale: float, dt: float, out: ti.types.ndarray()):
+        self.grid_pass()
+        self.forces_pass(nu, nu_b, g_scale, dt)
+        self.integrate_pass(dt, out)
 
     @ti.kernel
     def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float):
-        """Grid and neighbour lists, density, non-pressure acceleration, then the solver's
-        ``pressure_pass`` (WCSPH: all of its pressure work; PCISPH: the first prediction)."""
-        s = self.state
+        """Grid, neighbour lists and density, then the solver's ``forces_pass``."""
         self.grid_pass()
-        self.density_pass(s.x, s.rho)
-        self.nonpressure_pass(nu, nu_b, g_scale)
-        self.pressure_pass(dt, g_scale)
+        self.forces_pass(nu, nu_b, g_scale, dt)
 
     @ti.func
     def grid_pass(self):
-        """Sort and neighbour lists at the current positions; walls' lists transposed."""
+        """Sort and neighbour lists at the current positions (walls' lists transposed),
+        each fluid particle's density computed from its list as soon as it is written."""
         s = self.state
-        self.grid.build_pass(s.x, s.n, self.n_fluid)
-        if ti.static(s.n_boundary > 0):
-            self.grid.transpose_pass(s.x, s.n, self.n_fluid)
+        self.grid.build_pass(s.x, s.n, self.n_fluid, self._density_one)
 
     @ti.func
-    def pressure_pass(self, dt, g_scale):
-        pass
+    def forces_pass(self, nu, nu_b, g_scale, dt):
+        """Non-pressure acceleration, then the solver's pressure work of the step's
+        first kernel (WCSPH: all of it; PCISPH: the first prediction)."""
+        raise NotImplementedError
 
     def _lap(self, phase: str) -> None:
         """With ``phase_times`` set to a dict, wait for the device and charge the time
@@ -173,16 +192,24 @@ class Solver:
 
     # --- passes shared by every solver ----------------------------------------
     @ti.kernel
-    def compute_density(self, x: ti.template(), rho: ti.template()):
-        self.density_pass(x, rho)
+    def compute_density(self):
+        self.density_pass()
 
     @ti.func
-    def density_pass(self, x: ti.template(), rho: ti.template()):
+    def density_pass(self):
+        ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            rho_i, n_nb = self.density_at(i, x)
-            rho[i] = rho_i
-            self.state.n_neighbors[i] = n_nb
-            self._after_density(i)
+            self._density_one(i)
+
+    @ti.func
+    def _density_one(self, i):
+        """rho_i and the fluid-neighbour count at the current positions, then the solver's
+        per-particle ``_after_density``."""
+        s = self.state
+        rho_i, n_nb = self.density_at(i, s.x)
+        s.rho[i] = rho_i
+        s.n_neighbors[i] = n_nb
+        self._after_density(i)
 
     @ti.func
     def density_at(self, i, x: ti.template()):
@@ -196,6 +223,10 @@ class Solver:
         """Per-particle work fused into the density pass (WCSPH: its equation of state)."""
 
     @ti.func
+    def _after_integrate(self, i):
+        """Per-particle work fused into the integration (PCISPH: the pressure that acted)."""
+
+    @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):
         acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)
         if j < self.n_fluid:
@@ -203,14 +234,20 @@ class Solver:
 
     @ti.func
     def nonpressure_pass(self, nu, nu_b, g_scale):
+        ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            a = g_scale * self.gravity
-            if ti.static(self.has_viscosity):
-                acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
-                self.grid.for_each_neighbor(i, self.state.x, self._visit_viscosity, acc)
-                for d in ti.static(range(self.dim)):
-                    a[d] += acc[3 + d]
-            self.state.a[i] = a
+            self.state.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
+
+    @ti.func
+    def nonpressure_at(self, i, nu, nu_b, g_scale):
+        """Gravity plus viscosity (fluid: nu, walls: nu_b) on particle i."""
+        a = g_scale * self.gravity
+        if ti.static(self.has_viscosity):
+            acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
+            self.grid.for_each_neighbor(i, self.state.x, self._visit_viscosity, acc)
+            for d in ti.static(range(self.dim)):
+                a[d] += acc[3 + d]
+        return a
 
     @ti.func
     def _visit_viscosity(self, i, j, r_ij, acc: ti.template()):
@@ -232,6 +269,7 @@ class Solver:
         """a_p from state.p at positions x, walls included: a boundary neighbour b acts
         like fluid of mass Psi_b, density rho0 and its extrapolated pressure p_b
         (Akinci et al. 2012, eq. 10 with p_b from Adami et al. 2012)."""
+        ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             self.a_p[i] = self.pressure_accel_at(i, x)
 
@@ -259,21 +297,24 @@ class Solver:
         return self.state.p[j] / (self.state.rho[j] * self.state.rho[j])
 
     @ti.kernel
-    def _integrate_and_reduce(self, dt: float) -> ti.types.vector(6, float):
-        return self.integrate_pass(dt)
+    def _integrate_and_reduce(self, dt: float, out: ti.types.ndarray()):
+        self.integrate_pass(dt, out)
 
     @ti.func
-    def integrate_pass(self, dt):
+    def integrate_pass(self, dt, out: ti.template()):
         """Symplectic Euler, v += dt a then x += dt v (K19 sec. 3.3), fused with the one
-        reduction that feeds the time step and the health check."""
+        reduction that feeds the time step and the health check, written to ``out``:
+        v_max, a_max, sum and max of the compression, non-finite and outside counts."""
         s = self.state
         v_max, a_max, err_sum, err_max, bad, outside = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         margin = self.support
+        ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             a = s.a[i] + self.a_p[i]
             v = s.v[i] + dt * a
             x, v = self.boundary.collide(s.x[i] + dt * v, v)
             s.x[i], s.v[i] = x, v
+            self._after_integrate(i)
             v2, a2 = v.norm_sqr(), a.norm_sqr()
             if not (ti.math.isinf(v2) or ti.math.isnan(v2) or ti.math.isnan(a2) or ti.math.isinf(a2)):
                 ti.atomic_max(v_max, v2)
@@ -286,9 +327,6 @@ class Solver:
             for d in ti.static(range(self.dim)):
                 if not (-margin <= x[d] <= self.tank[d] + margin):
                     outside += 1.0
-        return ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside])
-
-    def integrate(self, dt: float) -> StepStats:
-        v_max, a_max, err_sum, err_max, bad, outside = (float(c) for c in self._integrate_and_reduce(dt))
-        n = max(self.n_fluid, 1)
-        return StepStats(v_max, a_max, err_sum / n, err_max, int(bad), int(outside))
+        stats = ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside])
+        for k in ti.static(range(6)):
+            out[k] = stats[k]

@@ -41,11 +41,23 @@ class WCSPH(Solver):
         self.clamp = w.clamp_pressure
 
     def solve_pressure(self, dt: float) -> None:
-        """All done in the step's first kernel: the equation of state inside the density
-        pass (``_after_density``), then ``pressure_pass``."""
+        """All done in the step's one kernel: the equation of state inside the density
+        pass (``_after_density``), then ``forces_pass``."""
+
+    @ti.func
+    def forces_pass(self, nu, nu_b, g_scale, dt):
+        """Wall pressure, then one loop: non-pressure and pressure acceleration of each
+        fluid particle (both read only what the density pass and the walls wrote)."""
+        s = self.state
+        self.boundary.extrapolate_pass(g_scale)
+        ti.loop_config(serialize=self.grid.serial_passes)
+        for i in range(self.n_fluid):
+            s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
+            self.a_p[i] = self.pressure_accel_at(i, s.x)
 
     @ti.func
     def pressure_pass(self, dt, g_scale):
+        """All pressure work of a step (the perf bench times it alone)."""
         self.boundary.extrapolate_pass(g_scale)
         self.acceleration_pass(self.state.x)
 
