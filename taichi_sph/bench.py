@@ -131,7 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", metavar="GROUPS", help=f"comma-separated subset of {','.join(GROUPS)}")
     p.add_argument("--replot", type=Path, metavar="DIR", help="redraw the charts from DIR/bench.json and exit")
     p.add_argument("--perf", action="store_true", help="throughput: the dam breaks of issue 7 beside SPlisHSPlasH")
-    p.add_argument("--steps", type=int, default=60, help="--perf: timed steps per case (after 20 warm-up steps)")
+    p.add_argument("--steps", type=int, default=200, help="--perf: timed steps per case (after 20 warm-up steps)")
+    p.add_argument("--sim-time", type=float, metavar="S", help="--perf: time each case's first S simulated s whole")
+    p.add_argument("--cases", metavar="CASES", help="--perf: comma-separated subset of 2d_5k,2d_20k,3d_21k,3d_101k")
     return p
 
 
@@ -180,9 +182,17 @@ def run_perf_mode(args, out: Path, arch: str) -> int:
     import json
 
     from . import perf
+    from .cli import InputError
 
     cases = perf.QUICK_CASES if args.quick else tuple(perf.CASES)
-    rows = perf.run_perf(cases, steps=args.steps)
+    if args.cases:
+        cases = tuple(c.strip() for c in args.cases.split(","))
+        unknown = [c for c in cases if c not in perf.CASES]
+        if unknown:
+            raise InputError(
+                f"--cases {args.cases}: unknown case {', '.join(unknown)} (known: {', '.join(perf.CASES)})"
+            )
+    rows = perf.run_perf(cases, steps=args.steps, sim_time=args.sim_time)
     doc = {"schema": "taichi_sph.perf/1", "machine": machine_info(arch), "rows": rows}
     (out / "perf.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
     flat = [{k: v for k, v in r.items() if not isinstance(v, dict)} for r in rows]

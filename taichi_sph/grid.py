@@ -227,16 +227,16 @@ class HashGrid:
                 self.for_each_neighbor(i, x, self._visit_transpose, acc)
             on_list(i)
         self.most[None] = most
-        ti.loop_config(serialize=self.serial_passes)
-        for b in range(n_moving, n):  # sort each short list: the order must not depend on threads
-            m = ti.min(self.n_neighbors[b], self.max_neighbors)
-            for k in range(1, m):
-                key = self.neighbors[b, k]
-                q = k - 1
-                while q >= 0 and self.neighbors[b, q] > key:
-                    self.neighbors[b, q + 1] = self.neighbors[b, q]
-                    q -= 1
-                self.neighbors[b, q + 1] = key
+        if ti.static(not self.serial_passes):  # (one thread appended in order already)
+            for b in range(n_moving, n):  # sort each short list: the order must not depend on threads
+                m = ti.min(self.n_neighbors[b], self.max_neighbors)
+                for k in range(1, m):
+                    key = self.neighbors[b, k]
+                    q = k - 1
+                    while q >= 0 and self.neighbors[b, q] > key:
+                        self.neighbors[b, q + 1] = self.neighbors[b, q]
+                        q -= 1
+                    self.neighbors[b, q + 1] = key
 
     @ti.func
     def _visit_transpose(self, i, j, r_ij, acc: ti.template()):

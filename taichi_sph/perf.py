@@ -6,6 +6,13 @@ and solver: compile and warm up, then time a fixed number of steps, split by pas
 particle-steps/s (PCISPH counting a whole step with all its iterations), wall seconds
 per simulated second, and the bytes per particle of every Taichi field. The peer's
 numbers (SPlisHSPlasH 2.19 on a 2-core machine, issue 7) are printed beside ours.
+
+With ``--sim-time S`` each case instead runs its first S simulated seconds whole, as the
+peer's numbers were taken (1 s): the per-step cost grows as the column spreads and
+touches more wall, and PCISPH's iterations follow the flow, so a window of steps at the
+start is not the same workload. The density error is then reported as the peer's was
+measured (``PEER_ERROR``): compression max(rho/rho0 - 1, 0), its mean and its maximum
+over fluid particles, each averaged over the steps.
 """
 
 import time
@@ -31,6 +38,20 @@ PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisH
     ("3d_21k", "dfsph"): (16.1, 0.90e6),
     ("3d_101k", "wcsph"): (773.0, 1.07e6),
     ("3d_101k", "pcisph"): (257.0, 0.52e6),
+}
+# SPlisHSPlasH 2.19.0 (pysplishsplash) on this 2-core machine over 1 s of the same dam
+# breaks (its Akinci walls are one sheet; WCSPH's dt capped at our acoustic bound, the
+# others at 1 ms; scripts and notes in docs/peer/): per-step mean and max compression
+# in %, step-averaged, and its mean dt in s.
+PEER_ERROR = {
+    ("2d_5k", "wcsph"): (0.091, 3.51, 8.2e-5),
+    ("2d_5k", "pcisph"): (0.135, 1.12, 3.4e-4),
+    ("2d_5k", "dfsph"): (0.011, 0.17, 3.9e-4),
+    ("2d_20k", "wcsph"): (0.095, 2.42, 4.1e-5),
+    ("2d_20k", "pcisph"): (0.087, 0.82, 1.6e-4),
+    ("3d_21k", "wcsph"): (0.083, 6.97, 1.8e-4),
+    ("3d_21k", "pcisph"): (0.050, 0.59, 6.3e-4),
+    ("3d_21k", "dfsph"): (0.011, 0.42, 7.4e-4),
 }
 PASS_REPEATS = 20
 
@@ -99,6 +120,24 @@ def _pressure_pass(sv: ti.template(), dt: float, g: float):
     sv.pressure_pass(dt, g)
 
 
+def _row(sim, steps: int, wall: float, sim_s: float, setup_s: float) -> dict:
+    """What both modes report of ``steps`` steps taking ``wall`` s over ``sim_s`` s."""
+    n = sim.state.n_fluid
+    return {
+        "solver": sim.solver_name,
+        "dim": sim.scene.dim,
+        "fluid_particles": n,
+        "boundary_particles": sim.state.n_boundary,
+        "steps": steps,
+        "compile_and_warmup_s": setup_s,
+        "ms_per_step": 1000.0 * wall / steps,
+        "particle_steps_per_s": n * steps / wall,
+        "wall_s_per_sim_s": wall / sim_s if sim_s > 0 else float("inf"),
+        "dt_mean": sim_s / steps,
+        "bytes_per_particle": field_bytes(sim.state, sim.solver, sim.solver.grid) / sim.state.n,
+    }
+
+
 def measure(scene, solver: str, steps: int, warmup: int) -> dict:
     """Time ``steps`` steps after ``warmup`` (which includes compilation)."""
     from .simulation import Simulation
@@ -115,30 +154,41 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
     sv._lap_start = start
     for _ in range(steps):
         sim.step()
-    wall = time.perf_counter() - start
-    sim_s = sim.t - t_sim0
-    n = sim.state.n_fluid
-    phases = {k: 1000.0 * v / steps for k, v in sv.phase_times.items()}
-    return {
-        "solver": solver,
-        "dim": scene.dim,
-        "fluid_particles": n,
-        "boundary_particles": sim.state.n_boundary,
-        "steps": steps,
-        "compile_and_warmup_s": setup_s,
-        "ms_per_step": 1000.0 * wall / steps,
-        "ms_per_step_by_phase": phases,
-        "particle_steps_per_s": n * steps / wall,
-        "wall_s_per_sim_s": wall / sim_s if sim_s > 0 else float("inf"),
-        "dt_mean": sim_s / steps,
-        "density_error_avg_pct": 100.0 * (sim.metrics.err_avg_sum - err0) / steps,
-        "pcisph_iterations_avg": (sim.metrics.iterations_sum - iters0) / steps if solver == "pcisph" else None,
-        "bytes_per_particle": field_bytes(sim.state, sv, sv.grid) / sim.state.n,
-        "ms_per_pass_alone": pass_times(sim),
-    }
+    row = _row(sim, steps, time.perf_counter() - start, sim.t - t_sim0, setup_s)
+    row["ms_per_step_by_phase"] = {k: 1000.0 * v / steps for k, v in sv.phase_times.items()}
+    row["density_error_avg_pct"] = 100.0 * (sim.metrics.err_avg_sum - err0) / steps
+    row["pcisph_iterations_avg"] = (sim.metrics.iterations_sum - iters0) / steps if solver == "pcisph" else None
+    row["ms_per_pass_alone"] = pass_times(sim)
+    return row
 
 
-def run_perf(cases, solvers=("wcsph", "pcisph"), steps: int = 60, warmup: int = 20, log=print) -> list[dict]:
+def measure_run(scene, solver: str, sim_time: float) -> dict:
+    """The first ``sim_time`` simulated seconds, timed whole after the first step (which
+    compiles); errors and iterations over every step."""
+    from .simulation import Simulation
+
+    t0 = time.perf_counter()
+    sim = Simulation(scene, solver=solver)
+    sim.step()
+    setup_s, t_first = time.perf_counter() - t0, sim.t
+    start = time.perf_counter()
+    while sim.t < sim_time - 1e-12:
+        sim.step()
+    m = sim.metrics
+    row = _row(sim, m.steps - 1, time.perf_counter() - start, sim.t - t_first, setup_s)
+    row["sim_time_s"] = sim.t
+    row["density_error_avg_pct"] = 100.0 * m.err_avg_sum / m.steps
+    row["density_error_step_max_pct"] = 100.0 * m.err_max_sum / m.steps
+    row["pcisph_iterations_avg"] = m.iterations_sum / m.steps if solver == "pcisph" else None
+    row["pcisph_nonconverged_steps"] = m.nonconverged if solver == "pcisph" else None
+    return row
+
+
+def run_perf(
+    cases, solvers=("wcsph", "pcisph"), steps: int = 200, warmup: int = 20, sim_time: float | None = None, log=print
+) -> list[dict]:
+    """One row per case and solver: a window of ``steps`` after ``warmup``, or with
+    ``sim_time`` the whole first ``sim_time`` s (``measure_run``)."""
     from .scene import load_scene
     from .solver import Diverged
 
@@ -148,7 +198,8 @@ def run_perf(cases, solvers=("wcsph", "pcisph"), steps: int = 60, warmup: int = 
         scene = load_scene(scene_name, {"particles.radius": radius})
         for solver in solvers:
             try:
-                row = {"case": case, "status": "ok", **measure(scene, solver, steps, warmup)}
+                result = measure_run(scene, solver, sim_time) if sim_time else measure(scene, solver, steps, warmup)
+                row = {"case": case, "status": "ok", **result}
             except Diverged as exc:  # a result, not a crash
                 row = {"case": case, "solver": solver, "status": "diverged", "reason": str(exc)}
                 log(f"{case:8s} {solver:6s} diverged: {exc}")
@@ -159,25 +210,34 @@ def run_perf(cases, solvers=("wcsph", "pcisph"), steps: int = 60, warmup: int = 
                 row["peer_wall_s_per_sim_s"], row["peer_particle_steps_per_s"] = peer
                 row["speedup_particle_steps"] = row["particle_steps_per_s"] / peer[1]
                 row["speedup_wall_per_sim_s"] = peer[0] / row["wall_s_per_sim_s"]
+            if (case, solver) in PEER_ERROR:
+                err = PEER_ERROR[(case, solver)]
+                row["peer_density_error_avg_pct"], row["peer_density_error_step_max_pct"], row["peer_dt_mean"] = err
             rows.append(row)
             log(format_row(row))
     return rows
 
 
 def format_row(r: dict) -> str:
-    phases = " ".join(f"{k.split()[0]}={v:.2f}" for k, v in r["ms_per_pass_alone"].items())
+    phases = ""
+    if "ms_per_pass_alone" in r:
+        phases = " [ms alone: " + " ".join(f"{k.split()[0]}={v:.2f}" for k, v in r["ms_per_pass_alone"].items()) + "]"
+    elif "density_error_step_max_pct" in r:
+        phases = f" step-max err={r['density_error_step_max_pct']:.2f}%"
     peer = ""
     if "peer_particle_steps_per_s" in r:
         peer = (
             f" | peer {r['peer_particle_steps_per_s'] / 1e6:.2f} M, {r['peer_wall_s_per_sim_s']:.1f} s/s"
             f" -> x{r['speedup_particle_steps']:.2f} particle-steps, x{r['speedup_wall_per_sim_s']:.2f} wall"
         )
+    if "peer_density_error_avg_pct" in r:
+        peer += f", peer err={r['peer_density_error_avg_pct']:.3f}%/{r['peer_density_error_step_max_pct']:.2f}%"
     its = f" it={r['pcisph_iterations_avg']:.1f}" if r["pcisph_iterations_avg"] else ""
     return (
         f"{r['case']:8s} {r['solver']:6s} N={r['fluid_particles']:7d}+{r['boundary_particles']:6d} "
         f"{r['ms_per_step']:8.2f} ms/step {r['particle_steps_per_s'] / 1e6:6.2f} M p-steps/s "
         f"{r['wall_s_per_sim_s']:8.1f} s/s dt={r['dt_mean']:.2e}{its} err={r['density_error_avg_pct']:.3f}% "
-        f"{r['bytes_per_particle']:.0f} B/p [ms alone: {phases}]{peer}"
+        f"{r['bytes_per_particle']:.0f} B/p{phases}{peer}"
     )
 
 

@@ -23,12 +23,11 @@ class CubicSpline:
 
     @ti.func
     def value(self, r):
+        # Both pieces computed, one selected: in a disordered fluid the branch on q
+        # mispredicts often (the density pass ran 2x slower than on the initial lattice).
         q = r / self.h
-        w = 0.0
-        if q <= 0.5:
-            w = 6.0 * (q * q * q - q * q) + 1.0
-        elif q <= 1.0:
-            w = 2.0 * (1.0 - q) ** 3
+        u = ti.max(1.0 - q, 0.0)
+        w = ti.select(q <= 0.5, 6.0 * (q * q * q - q * q) + 1.0, 2.0 * u * u * u)
         return self.sigma * w
 
     @ti.func

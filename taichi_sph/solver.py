@@ -229,8 +229,7 @@ class Solver:
     @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):
         acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)
-        if j < self.n_fluid:
-            acc[1] += 1.0
+        acc[1] += ti.select(j < self.n_fluid, 1.0, 0.0)
 
     @ti.func
     def nonpressure_pass(self, nu, nu_b, g_scale):
@@ -251,18 +250,48 @@ class Solver:
 
     @ti.func
     def _visit_viscosity(self, i, j, r_ij, acc: ti.template()):
+        a = self._viscosity_pair(i, j, r_ij, self.W.grad(r_ij), acc[1], acc[2])
+        for d in ti.static(range(self.dim)):
+            acc[3 + d] += a[d]
+
+    @ti.func
+    def _viscosity_pair(self, i, j, r_ij, grad_w, nu, nu_b):
         s = self.state
-        coef = acc[1] if j < self.n_fluid else acc[2]
+        coef = nu if j < self.n_fluid else nu_b
         v_ij = s.v[i] - s.v[j]
         a = ti.Vector.zero(float, self.dim)
         if ti.static(self.artificial):
             rho_j = s.rho[j] if j < self.n_fluid else self.rho0
-            a = terms.artificial_viscosity_term(self.W, coef, self.c, s.m[j], s.rho[i], rho_j, v_ij, r_ij, self.h_s)
+            a = terms.artificial_viscosity_term(coef, self.c, s.m[j], s.rho[i], rho_j, v_ij, r_ij, self.h_s, grad_w)
         else:
             vol_j = s.m[j] / (s.rho[j] if j < self.n_fluid else self.rho0)
-            a = terms.laminar_viscosity_term(self.W, self.dim, coef, vol_j, v_ij, r_ij, self.h_s)
+            a = terms.laminar_viscosity_term(self.dim, coef, vol_j, v_ij, r_ij, self.h_s, grad_w)
+        return a
+
+    @ti.func
+    def forces_at(self, i, nu, nu_b, g_scale):
+        """(non-pressure, pressure) acceleration of particle i at the current positions
+        in one neighbour walk: each pair's kernel gradient computed once for both."""
+        a = g_scale * self.gravity
+        acc = ti.Vector([self._p_over_rho2(i), nu, nu_b] + [0.0] * (2 * self.dim))
+        self.grid.for_each_neighbor(i, self.state.x, self._visit_forces, acc)
+        a_p = ti.Vector.zero(float, self.dim)
         for d in ti.static(range(self.dim)):
-            acc[3 + d] += a[d]
+            a_p[d] = acc[3 + self.dim + d]
+            if ti.static(self.has_viscosity):
+                a[d] += acc[3 + d]
+        return a, a_p
+
+    @ti.func
+    def _visit_forces(self, i, j, r_ij, acc: ti.template()):
+        grad_w = self.W.grad(r_ij)
+        if ti.static(self.has_viscosity):
+            a = self._viscosity_pair(i, j, r_ij, grad_w, acc[1], acc[2])
+            for d in ti.static(range(self.dim)):
+                acc[3 + d] += a[d]
+        a_p = self._pressure_pair(j, acc[0], grad_w)
+        for d in ti.static(range(self.dim)):
+            acc[3 + self.dim + d] += a_p[d]
 
     @ti.func
     def acceleration_pass(self, x: ti.template()):
@@ -284,12 +313,16 @@ class Solver:
 
     @ti.func
     def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
+        a = self._pressure_pair(j, acc[0], self.W.grad(r_ij))
+        for d in ti.static(range(self.dim)):
+            acc[1 + d] += a[d]
+
+    @ti.func
+    def _pressure_pair(self, j, pi_rho2, grad_w):
         pj_rho2 = self.state.p[j] / (self.rho0 * self.rho0)
         if j < self.n_fluid:
             pj_rho2 = self._p_over_rho2(j)
-        a = terms.pressure_term(self.W, self.state.m[j], acc[0], pj_rho2, r_ij)
-        for d in ti.static(range(self.dim)):
-            acc[1 + d] += a[d]
+        return terms.pressure_term(self.state.m[j], pi_rho2, pj_rho2, grad_w)
 
     @ti.func
     def _p_over_rho2(self, j):

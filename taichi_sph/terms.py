@@ -1,7 +1,9 @@
 """Pair terms, each written once and shared by every solver.
 
 Notation: particle i, neighbour j, r_ij = x_i - x_j, v_ij = v_i - v_j, W the smoothing
-kernel, h_s the smoothing length (half the support radius: Monaghan's h).
+kernel, grad_w = grad_i W(r_ij) (computed once per pair by the caller, shared by the
+terms of one neighbour walk), h_s the smoothing length (half the support radius:
+Monaghan's h).
 Equations from Koschier, Bender, Solenthaler & Teschner 2019, "Smoothed Particle
 Hydrodynamics Techniques for the Physics Based Simulation of Fluids and Solids" (K19).
 """
@@ -16,20 +18,20 @@ def density_term(W, m_j, r_ij):
 
 
 @ti.func
-def pressure_term(W, m_j, pi_rho2, pj_rho2, r_ij):
+def pressure_term(m_j, pi_rho2, pj_rho2, grad_w):
     """a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij  (K19 eq. 26, symmetric form)."""
-    return -m_j * (pi_rho2 + pj_rho2) * W.grad(r_ij)
+    return -m_j * (pi_rho2 + pj_rho2) * grad_w
 
 
 @ti.func
-def laminar_viscosity_term(W, dim: ti.template(), nu, vol_j, v_ij, r_ij, h_s):
+def laminar_viscosity_term(dim: ti.template(), nu, vol_j, v_ij, r_ij, h_s, grad_w):
     """a_i = 2 (d + 2) nu sum_j V_j (v_ij . r_ij) / (|r_ij|^2 + 0.01 h^2) grad W_ij
     (Morris et al. 1997; K19 eq. 40)."""
-    return (2.0 * (dim + 2) * nu * vol_j * v_ij.dot(r_ij) / (r_ij.norm_sqr() + 0.01 * h_s * h_s)) * W.grad(r_ij)
+    return (2.0 * (dim + 2) * nu * vol_j * v_ij.dot(r_ij) / (r_ij.norm_sqr() + 0.01 * h_s * h_s)) * grad_w
 
 
 @ti.func
-def artificial_viscosity_term(W, alpha, c, m_j, rho_i, rho_j, v_ij, r_ij, h_s):
+def artificial_viscosity_term(alpha, c, m_j, rho_i, rho_j, v_ij, r_ij, h_s, grad_w):
     """a_i = -sum_j m_j Pi_ij grad W_ij, Pi_ij = -nu (v_ij.r_ij)/(|r_ij|^2 + 0.01 h^2) for
     approaching pairs, nu = 2 alpha h c / (rho_i + rho_j)  (Monaghan 1992; Becker & Teschner
     2007, eq. 11)."""
@@ -37,5 +39,5 @@ def artificial_viscosity_term(W, alpha, c, m_j, rho_i, rho_j, v_ij, r_ij, h_s):
     vr = v_ij.dot(r_ij)
     if vr < 0:
         nu = 2.0 * alpha * h_s * c / (rho_i + rho_j)
-        a = (m_j * nu * vr / (r_ij.norm_sqr() + 0.01 * h_s * h_s)) * W.grad(r_ij)
+        a = (m_j * nu * vr / (r_ij.norm_sqr() + 0.01 * h_s * h_s)) * grad_w
     return a

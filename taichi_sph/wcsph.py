@@ -52,8 +52,7 @@ class WCSPH(Solver):
         self.boundary.extrapolate_pass(g_scale)
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
-            self.a_p[i] = self.pressure_accel_at(i, s.x)
+            s.a[i], self.a_p[i] = self.forces_at(i, nu, nu_b, g_scale)
 
     @ti.func
     def pressure_pass(self, dt, g_scale):

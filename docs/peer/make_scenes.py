@@ -1,0 +1,62 @@
+"""Write a SPlisHSPlasH 2.19 dam-break scene matching taichi_sph's dam_break(_2d) geometry.
+
+Fluid particles sit on the lattice r + k*2r inside the column [0,0.5]x[0,1.0](x[0,0.5]),
+k < floor(L/2r) (same count as taichi_sph: 5,000 / 20,000 / 21,780).  SPlisHSPlasH's Akinci
+walls are a single sampled sheet on the tank mesh; the mesh is grown by r on every side, so the
+first fluid row sits one diameter (2r) from the wall sheet -- SPlisHSPlasH's own convention
+(a FluidBlock starting at a wall face leaves a 2r gap) -- and the fluid can reach x = r, as in
+taichi_sph where wall-adjacent particles sit at r from the tank face.
+"""
+import json, math, sys
+
+BOX = "/tmp/peer/venv/bin/data/models/UnitBox.obj"   # unit cube [-0.5,0.5]^3 shipped with the wheel
+
+def scene(dim, r, method, out, cfl_max=None, cfl_min=None, extra_cfg=None):
+    d = 2 * r
+    cfg = {
+        "particleRadius": r,
+        "simulationMethod": method,
+        "gravitation": [0, -9.81, 0],
+        "cflMethod": 1,
+        "boundaryHandlingMethod": 0,
+        "WCSPH": {"stiffness": 2.8e5, "exponent": 7},
+    }
+    if dim == 2:
+        cfg["sim2D"] = True
+    if cfl_max is not None:
+        cfg["cflMaxTimeStepSize"] = cfl_max
+        cfg["timeStepSize"] = cfl_max
+    if cfl_min is not None:
+        cfg["cflMinTimeStepSize"] = cfl_min
+    if extra_cfg:
+        cfg.update(extra_cfg)
+    tank = [2.0, 1.2, 0.5] if dim == 3 else [2.0, 1.2]
+    col = [0.5, 1.0, 0.5] if dim == 3 else [0.5, 1.0]
+    n = [math.floor(L / d + 1e-6) for L in col]
+    # denseMode 0 puts particles at start + 2r*(i+1), i < round((end-start)/2r) - 1
+    start = [-r] * dim
+    end = [-r + (k + 1) * d for k in n]
+    if dim == 2:
+        scale = [tank[0] + 2 * r, tank[1] + 2 * r, 1.0]
+        trans = [tank[0] / 2, tank[1] / 2, 0.0]
+        start.append(-0.5); end.append(0.5)
+    else:
+        scale = [t + 2 * r for t in tank]
+        trans = [t / 2 for t in tank]
+    sc = {
+        "Configuration": cfg,
+        "Materials": [{"id": "Fluid", "density0": 1000, "viscosityMethod": 1,
+                       "Standard viscosity": {"viscosity": 0.001, "viscosityBoundary": 0.0}}],
+        "RigidBodies": [{"geometryFile": BOX, "translation": trans,
+                         "rotationAxis": [1, 0, 0], "rotationAngle": 0, "scale": scale,
+                         "isDynamic": False, "isWall": True, "mapInvert": True,
+                         "mapThickness": 0.0, "mapResolution": [40, 30, 10], "samplingMode": 1}],
+        "FluidBlocks": [{"denseMode": 0, "start": start, "end": end,
+                         "translation": [0, 0, 0], "scale": [1, 1, 1]}],
+    }
+    json.dump(sc, open(out, "w"), indent=1)
+    return sc
+
+if __name__ == "__main__":
+    dim, r, method, out = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+    scene(dim, r, method, out)
