@@ -102,7 +102,7 @@ class PCISPH:
     warm_start: bool = False  # start from the last step's pressure instead of 0 (not in the paper)
     # true: the loop ends on the error of the positions the step advances to; false: as
     # Algorithm 1, one more pressure force after the last measured error (unchecked; it
-    # blew up the 2D dam break at the corner impact, t = 0.53 s, with the default CFL)
+    # once blew up the 2D dam break at the corner impact, t = 0.53 s; see the README)
     final_check: bool = True
 
 

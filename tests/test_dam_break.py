@@ -1,8 +1,6 @@
 """2D dam break: conservation, a moving front, PCISPH's larger time step, and the
 surge front against Martin & Moyce (1952)."""
 
-import math
-
 import numpy as np
 import pytest
 from helpers import run_scene
@@ -18,10 +16,12 @@ def wcsph_run():
     return run_scene("dam_break_2d", "wcsph", 0.1)
 
 
+PAST_IMPACT_S = 0.6  # the surge hits the far wall at ~0.45 s; Algorithm 1's order blew up at 0.53 s
+
+
 @pytest.fixture(scope="module")
 def pcisph_run():
-    T_end = 2.6
-    return run_scene("dam_break_2d", "pcisph", T_end / math.sqrt(2 * G / A))
+    return run_scene("dam_break_2d", "pcisph", PAST_IMPACT_S)
 
 
 def test_count_mass_and_finite(wcsph_run, pcisph_run):
@@ -53,6 +53,17 @@ def test_pcisph_density_error_within_tolerance(pcisph_run):
     assert s["density_error_avg_pct"] <= 2 * tol
     assert s["pcisph_iterations_avg"] >= pcisph_run.scene.pcisph.min_iterations
     assert s["pcisph_nonconverged_share"] < 0.1
+
+
+def test_pcisph_survives_the_impact_on_the_far_wall(pcisph_run):
+    """Through the corner impact the step ends on a checked prediction (final_check):
+    every particle stays in the tank and no particle is squeezed far beyond the
+    tolerance (before, one reached 57 % compression and the run diverged)."""
+    assert pcisph_run.t >= PAST_IMPACT_S - 1e-9
+    x = pcisph_run.state.fluid("x")
+    assert np.all(x >= 0) and np.all(x <= np.asarray(pcisph_run.scene.tank.size))
+    assert pcisph_run.metrics.err_max < 0.3  # the largest single-particle compression of the run
+    assert pcisph_run.metrics.err_max_sum / pcisph_run.metrics.steps < 0.02  # per-step max, averaged
 
 
 def test_front_within_15_percent_of_experiment(pcisph_run):
