@@ -107,7 +107,6 @@ class HashGrid:
         self.slot = ti.field(ti.i32, capacity)
         self.rank = ti.field(ti.i32, capacity)  # position of a particle within its slot
         self.sorted_id = ti.field(ti.i32, capacity)  # particle ids ordered by slot
-        self.sorted_x = ti.Vector.field(dim, float, capacity)  # their positions at the build
         self.max_neighbors = max_neighbors
         self.n_neighbors = ti.field(ti.i32, capacity)  # true count, may exceed max_neighbors
         self.neighbors = ti.field(ti.i32, (capacity, max_neighbors))
@@ -124,7 +123,9 @@ class HashGrid:
             self.cell_lo = (-DOMAIN_MARGIN,) * dim  # first and last cell of the box per axis
             self.cell_hi = tuple(c - DOMAIN_MARGIN - 1 for c in cells)
             self.distinct_slots = int(np.prod(cells)) <= self.table_size
-        if not self.distinct_slots:
+        if self.distinct_slots:
+            self.sorted_x = ti.Vector.field(dim, float, capacity)  # positions in slot order at the build
+        else:
             self.cell = ti.Vector.field(dim, ti.i32, capacity)  # cell of each particle at build
         self.flag = ti.field(ti.i32, capacity)
         self.flag_start = ti.field(ti.i32, capacity + 1)
@@ -213,7 +214,8 @@ class HashGrid:
         for i in range(n):
             k = self.start[self.slot[i]] + self.rank[i]
             self.sorted_id[k] = i
-            self.sorted_x[k] = x[i]
+            if ti.static(self.distinct_slots):
+                self.sorted_x[k] = x[i]
             if i >= n_moving:
                 self.n_neighbors[i] = 0
         most = 0
