@@ -32,12 +32,12 @@ class PCISPH(Solver):
     def __init__(self, scene, state, boundary, deterministic: bool = True):
         super().__init__(scene, state, boundary, deterministic)
         self.params = scene.pcisph
-        self.final_check = self.params.final_check
         self.clamp = self.params.clamp_pressure
         n = max(state.n, 1)
         self.x_pred = ti.Vector.field(self.dim, float, n)
         self.rho_pred = ti.field(float, n)
-        self.p_applied = ti.field(float, n)  # p before the last update: the one whose force moved x*
+        if self.params.final_check:
+            self.p_applied = ti.field(float, n)  # p before the last update: the one whose force moved x*
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
@@ -69,7 +69,7 @@ class PCISPH(Solver):
             iterations, error = int(out[0]), float(out[1])
         else:
             iterations = 0
-            error = self._measure(delta) if self.final_check else math.inf
+            error = self._measure(delta) if self.params.final_check else math.inf
             while (error > tol or iterations < lo) and iterations < hi:
                 error = self._iterate(delta, dt, g_scale)
                 iterations += 1
@@ -108,7 +108,7 @@ class PCISPH(Solver):
     ):
         """The loop of ``solve_pressure`` as one serial task; out[0:2] = iterations, error."""
         iterations, error = 0, ti.math.inf
-        if ti.static(self.final_check):
+        if ti.static(self.params.final_check):
             error = self.measure(delta)
         while (error > tol or iterations < lo) and iterations < hi:
             error = self.iteration(delta, dt, g_scale)
@@ -122,7 +122,7 @@ class PCISPH(Solver):
         (``final_check = false``) corrects first, so the step ends at an x* made by a
         force computed after the last error was measured. Returns that error."""
         error = 0.0
-        if ti.static(self.final_check):
+        if ti.static(self.params.final_check):
             self.boundary.extrapolate_pass(g_scale)
             self.predict_pass(dt)
             error = self.measure(delta)
@@ -148,7 +148,7 @@ class PCISPH(Solver):
 
     @ti.func
     def _after_integrate(self, i):
-        if ti.static(self.final_check):  # the last measure updated p once more: keep the p that acted
+        if ti.static(self.params.final_check):  # the last measure updated p once more: keep the p that acted
             self.state.p[i] = self.p_applied[i]
 
     @ti.func
@@ -176,7 +176,8 @@ class PCISPH(Solver):
             rho_pred, _ = self.density_at(i, self.x_pred)
             self.rho_pred[i] = rho_pred
             rho_err = rho_pred - self.rho0
-            self.p_applied[i] = self.state.p[i]
+            if ti.static(self.params.final_check):
+                self.p_applied[i] = self.state.p[i]
             p = self.state.p[i] + delta * rho_err
             if ti.static(self.clamp):
                 p = ti.max(p, 0.0)
