@@ -12,9 +12,12 @@ slot. Otherwise, and without a domain (Teschner et al.'s 2003 prime XOR hash), t
 particles of two cells sharing a slot are told apart by cell coordinates stored per
 particle, so no neighbour is visited twice.
 
-After the sort, each particle's neighbours within the support are written once into a
-list of ``max_neighbors`` slots, so every later pass of the step (and each PCISPH
-iteration) walks a short list instead of 3^dim cells. A particle with more neighbours
+After the sort, each particle's neighbours within the grid's radius are written once
+into a list of ``max_neighbors`` slots, so every later pass of the step (and each PCISPH
+iteration) walks a short list instead of 3^dim cells. The radius is the support, or the
+support plus a skin (Verlet lists): a solver then keeps the lists for as long as no
+particle has moved more than half the skin since the build (``track_motion`` keeps the
+positions of the build), so they still hold every pair within the support. A particle with more neighbours
 than slots is never truncated: its passes scan the cells instead. The loop that fills
 a list also hands it, still in cache, to the caller's per-particle hook (the solvers'
 density).
@@ -89,15 +92,22 @@ def list_capacity(dim: int, support_in_spacings: float) -> int:
 @ti.data_oriented
 class HashGrid:
     def __init__(
-        self, capacity: int, dim: int, support: float, deterministic: bool = True, max_neighbors: int = 32, domain=None
+        self,
+        capacity: int,
+        dim: int,
+        radius: float,
+        deterministic: bool = True,
+        max_neighbors: int = 32,
+        domain=None,
+        track_motion: bool = False,
     ):
         self.dim, self.capacity = dim, capacity
-        self.h2 = support * support
+        self.h2 = radius * radius  # the neighbour radius: the support, plus the solver's skin
         self.linear = domain is not None
         # With the linear hash, cells are X_SPLIT times narrower along x: a row of cells
         # is one slot range whose ends can then be trimmed to the support sphere.
         split = X_SPLIT if self.linear else 1
-        self.cell_size = (support / split,) + (support,) * (dim - 1)  # m, edge per axis
+        self.cell_size = (radius / split,) + (radius,) * (dim - 1)  # m, edge per axis
         self.table_size = _next_pow2(2 * capacity)
         self.n_blocks = self.table_size // SCAN_BLOCK
         self.deterministic = deterministic
@@ -127,6 +137,9 @@ class HashGrid:
             self.sorted_x = ti.Vector.field(dim, float, capacity)  # positions in slot order at the build
         else:
             self.cell = ti.Vector.field(dim, ti.i32, capacity)  # cell of each particle at build
+        self.track_motion = track_motion
+        if track_motion:
+            self.x_built = ti.Vector.field(dim, float, capacity)  # positions at the last build, by id
         self.flag = ti.field(ti.i32, capacity)
         self.flag_start = ti.field(ti.i32, capacity + 1)
         self.flag_block_sum = ti.field(ti.i32, max(1, -(-capacity // SCAN_BLOCK)))
@@ -216,6 +229,8 @@ class HashGrid:
             self.sorted_id[k] = i
             if ti.static(self.distinct_slots):
                 self.sorted_x[k] = x[i]
+            if ti.static(self.track_motion):
+                self.x_built[i] = x[i]
             if i >= n_moving:
                 self.n_neighbors[i] = 0
         most = 0
@@ -246,6 +261,11 @@ class HashGrid:
             k = ti.atomic_add(self.n_neighbors[j], 1)
             if k < self.max_neighbors:
                 self.neighbors[j, k] = i
+
+    @ti.func
+    def moved_sq(self, i, x: ti.template()):
+        """|x_i - x_i at the last build|^2 (with ``track_motion``)."""
+        return (x[i] - self.x_built[i]).norm_sqr()
 
     def compute_order(self, lo: int, hi: int) -> None:
         """``order[k]``, k < hi - lo: the ids lo..hi-1 in slot order (at the last build)."""

@@ -74,7 +74,8 @@ def boundary_count(scene) -> int:
 
 def neighbor_slots(dim: int, support_factor: float) -> int:
     """Neighbour-list slots per particle, as ``grid.list_capacity``: three times the
-    count of lattice points (spacing 2r) within the support, plus 8, rounded up to 8."""
+    count of lattice points (spacing 2r) within the list radius (``support_factor`` r,
+    the skin included), plus 8, rounded up to 8."""
     s = support_factor / 2.0  # support in lattice spacings
     k = int(s) + 1
     r = range(-k, k + 1)
@@ -103,7 +104,10 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
         per_particle += (dim + 2) * fp  # x_pred, rho_pred, p_applied
     per_particle += (dim + 7) * INT  # grid: cell (shared slots), slot, rank, sorted_id, n_neighbors, flags, order
     per_particle += dim * fp  # grid: sorted_x
-    per_particle += neighbor_slots(dim, scene.particles.support_factor) * INT  # grid: neighbour lists
+    skin = scene.wcsph.neighbor_skin if (solver or scene.solver) == "wcsph" else 0.0
+    if skin > 0:
+        per_particle += dim * fp  # grid: x_built
+    per_particle += neighbor_slots(dim, scene.particles.support_factor * (1.0 + skin)) * INT  # grid: neighbour lists
     table = _table_size(n)
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
     grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving

@@ -120,8 +120,9 @@ def _pressure_pass(sv: ti.template(), dt: float, g: float):
     sv.pressure_pass(dt, g)
 
 
-def _row(sim, steps: int, wall: float, sim_s: float, setup_s: float) -> dict:
-    """What both modes report of ``steps`` steps taking ``wall`` s over ``sim_s`` s."""
+def _row(sim, steps: int, wall: float, sim_s: float, setup_s: float, rebuilds: int) -> dict:
+    """What both modes report of ``steps`` steps taking ``wall`` s over ``sim_s`` s, of
+    which ``rebuilds`` rebuilt the grid and neighbour lists."""
     n = sim.state.n_fluid
     return {
         "solver": sim.solver_name,
@@ -134,6 +135,7 @@ def _row(sim, steps: int, wall: float, sim_s: float, setup_s: float) -> dict:
         "particle_steps_per_s": n * steps / wall,
         "wall_s_per_sim_s": wall / sim_s if sim_s > 0 else float("inf"),
         "dt_mean": sim_s / steps,
+        "steps_per_rebuild": steps / max(rebuilds, 1),
         "bytes_per_particle": field_bytes(sim.state, sim.solver, sim.solver.grid) / sim.state.n,
     }
 
@@ -149,12 +151,12 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
     setup_s = time.perf_counter() - t0
     sv = sim.solver
     sv.phase_times = {}
-    t_sim0, iters0, err0 = sim.t, sim.metrics.iterations_sum, sim.metrics.err_avg_sum
+    t_sim0, iters0, err0, rebuilds0 = sim.t, sim.metrics.iterations_sum, sim.metrics.err_avg_sum, sv.rebuilds
     start = time.perf_counter()
     sv._lap_start = start
     for _ in range(steps):
         sim.step()
-    row = _row(sim, steps, time.perf_counter() - start, sim.t - t_sim0, setup_s)
+    row = _row(sim, steps, time.perf_counter() - start, sim.t - t_sim0, setup_s, sv.rebuilds - rebuilds0)
     row["ms_per_step_by_phase"] = {k: 1000.0 * v / steps for k, v in sv.phase_times.items()}
     row["density_error_avg_pct"] = 100.0 * (sim.metrics.err_avg_sum - err0) / steps
     row["pcisph_iterations_avg"] = (sim.metrics.iterations_sum - iters0) / steps if solver == "pcisph" else None
@@ -164,18 +166,22 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
 
 def measure_run(scene, solver: str, sim_time: float) -> dict:
     """The first ``sim_time`` simulated seconds, timed whole after the first step (which
-    compiles); errors and iterations over every step."""
+    compiles; with a list skin, until the first step keeping the lists, which compiles
+    its own kernel); errors and iterations over every step."""
     from .simulation import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(scene, solver=solver)
+    sv = sim.solver
     sim.step()
-    setup_s, t_first = time.perf_counter() - t0, sim.t
+    while sv.skin > 0 and sv.rebuilds == sim.metrics.steps and sim.t < sim_time:
+        sim.step()  # until a step keeping the lists, which compiles its own kernel
+    setup_s, t_first, steps0, rebuilds0 = time.perf_counter() - t0, sim.t, sim.metrics.steps, sv.rebuilds
     start = time.perf_counter()
     while sim.t < sim_time - 1e-12:
         sim.step()
     m = sim.metrics
-    row = _row(sim, m.steps - 1, time.perf_counter() - start, sim.t - t_first, setup_s)
+    row = _row(sim, m.steps - steps0, time.perf_counter() - start, sim.t - t_first, setup_s, sv.rebuilds - rebuilds0)
     row["sim_time_s"] = sim.t
     row["density_error_avg_pct"] = 100.0 * m.err_avg_sum / m.steps
     row["density_error_step_max_pct"] = 100.0 * m.err_max_sum / m.steps
@@ -236,7 +242,7 @@ def format_row(r: dict) -> str:
     return (
         f"{r['case']:8s} {r['solver']:6s} N={r['fluid_particles']:7d}+{r['boundary_particles']:6d} "
         f"{r['ms_per_step']:8.2f} ms/step {r['particle_steps_per_s'] / 1e6:6.2f} M p-steps/s "
-        f"{r['wall_s_per_sim_s']:8.1f} s/s dt={r['dt_mean']:.2e}{its} err={r['density_error_avg_pct']:.3f}% "
+        f"{r['wall_s_per_sim_s']:8.1f} s/s dt={r['dt_mean']:.2e}{its} rebuild/{r['steps_per_rebuild']:.1f} err={r['density_error_avg_pct']:.3f}% "
         f"{r['bytes_per_particle']:.0f} B/p{phases}{peer}"
     )
 

@@ -90,6 +90,9 @@ class WCSPH:
     speed_of_sound: float = 0.0  # m/s; 0 -> 10 * sqrt(2 g H), H = top of the fluid (~1 % compression)
     stiffness: float = 0.0  # m^2/s^2, k of the linear EOS p = k (rho - rho0); 0 -> c^2
     clamp_pressure: bool = True  # negative pressure set to 0 (free surface)
+    # fraction of the support added to the neighbour-list radius (Verlet lists): lists are
+    # rebuilt once a particle has moved half of it, not every step; 0 = every step
+    neighbor_skin: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,7 @@ NON_NEGATIVE = {
     ("time", "dt"),
     ("wcsph", "speed_of_sound"),
     ("wcsph", "stiffness"),
+    ("wcsph", "neighbor_skin"),
 }
 
 

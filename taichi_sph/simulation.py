@@ -222,6 +222,8 @@ class Simulation:
             "boundary_particles": s.n_boundary,
             "particle_radius": self.scene.particles.radius,
             "support_radius": self.solver.support,
+            "neighbor_skin": self.solver.skin,  # fraction of the support added to the list radius
+            "grid_rebuilds": self.solver.rebuilds,
             "steps": m.steps,
             "sim_time": self.t,
             "wall_s": m.wall_s,

@@ -1,7 +1,8 @@
 """The SPH time step, written once; pressure solvers override ``solve_pressure``.
 
 ``step(dt)``: rebuild grid and neighbour lists, each fluid particle's density computed
-as soon as its list is written -> non-pressure acceleration (gravity, viscosity) ->
+as soon as its list is written (with a list skin, only once a particle has moved half of
+it since the last build; the density alone otherwise) -> non-pressure acceleration (gravity, viscosity) ->
 ``solve_pressure(dt)`` -> symplectic Euler and walls, fused with one reduction for
 statistics and the health check. Each pass body is a per-particle ``ti.func``
 (``density_at``, ``nonpressure_at``, ``pressure_accel_at``) so a solver can fuse passes
@@ -63,8 +64,18 @@ class Solver:
         self.volume0 = (2.0 * self.radius) ** self.dim  # m^dim, V0 = (2r)^dim
         self.c = scene.speed_of_sound
         self.W = make_kernel(scene.physics.kernel, self.support, self.dim)
-        slots = list_capacity(self.dim, scene.particles.support_factor / 2.0)
-        self.grid = HashGrid(state.n, self.dim, self.support, deterministic, slots, domain=scene.tank.size)
+        self.h2 = self.support * self.support
+        # Verlet lists: neighbours within (1 + skin) support are listed; the lists hold
+        # while no particle has moved more than half the skin since they were built.
+        self.skin = self.neighbor_skin(scene)
+        self.moved_limit_sq = (0.5 * self.skin * self.support) ** 2
+        self.rebuild_due = True  # whether the next step rebuilds grid and lists
+        self.rebuilds = 0  # grid rebuilds so far (every step without skin)
+        list_radius = (1.0 + self.skin) * self.support
+        slots = list_capacity(self.dim, list_radius / (2.0 * self.radius))
+        self.grid = HashGrid(
+            state.n, self.dim, list_radius, deterministic, slots, domain=scene.tank.size, track_motion=self.skin > 0
+        )
         self.steps_since_reorder = 0
         self.phase_times: dict | None = None  # see _lap
         self._lap_start = 0.0
@@ -78,8 +89,12 @@ class Solver:
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
-        self._stats_out = np.zeros(6)  # written by the integrating kernel (cheaper than a returned vector)
+        self._stats_out = np.zeros(7)  # written by the integrating kernel (cheaper than a returned vector)
         boundary.bind(self)
+
+    def neighbor_skin(self, scene) -> float:
+        """Skin of the neighbour lists as a fraction of the support (0: rebuilt every step)."""
+        return 0.0
 
     def prepare(self) -> None:
         """Once before the first step: boundary volumes on the initial grid."""
@@ -103,15 +118,18 @@ class Solver:
             self._lap("between steps")
         g_scale = self.gravity_scale = self.gravity_factor * self.gravity_ramp(t)
         self.steps_since_reorder += 1
-        if self.steps_since_reorder >= REORDER_EVERY:  # by the last step's sort: close enough
-            self._reorder(0, self.n_fluid)
+        rebuild = self.rebuild_due
+        if rebuild:
+            self.rebuilds += 1
+            if self.steps_since_reorder >= REORDER_EVERY:  # by the last build's sort: close enough
+                self._reorder(0, self.n_fluid)
         out = self._stats_out
         if not self.iterates:
-            self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out)
+            self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out, rebuild)
             if timed:
                 self._lap("grid, density, forces, integrate")
         else:
-            self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt)
+            self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
             if timed:
                 self._lap("grid, density, forces")
             self.solve_pressure(dt)
@@ -120,20 +138,31 @@ class Solver:
             self._integrate_and_reduce(dt, out)
             if timed:
                 self._lap("integrate")
-        v_max, a_max, err_sum, err_max, bad, outside = out.tolist()
+        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = out.tolist()
+        self.rebuild_due = self.skin == 0 or not moved_sq <= self.moved_limit_sq
         return StepStats(v_max, a_max, err_sum / max(self.n_fluid, 1), err_max, int(bad), int(outside))
 
     @ti.kernel
-    def _whole_step(self, nu: float, nu_b: float, g_scale: float, dt: float, out: ti.types.ndarray()):
-        self.grid_pass()
+    def _whole_step(
+        self, nu: float, nu_b: float, g_scale: float, dt: float, out: ti.types.ndarray(), rebuild: ti.template()
+    ):
+        self.lists_and_density(rebuild)
         self.forces_pass(nu, nu_b, g_scale, dt)
         self.integrate_pass(dt, out)
 
     @ti.kernel
-    def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float):
+    def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: ti.template()):
         """Grid, neighbour lists and density, then the solver's ``forces_pass``."""
-        self.grid_pass()
+        self.lists_and_density(rebuild)
         self.forces_pass(nu, nu_b, g_scale, dt)
+
+    @ti.func
+    def lists_and_density(self, rebuild: ti.template()):
+        """The density, with the grid and lists rebuilt first (``grid_pass``) or kept."""
+        if ti.static(rebuild):
+            self.grid_pass()
+        else:
+            self.density_pass()
 
     @ti.func
     def grid_pass(self):
@@ -228,8 +257,8 @@ class Solver:
 
     @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):
-        acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)
-        acc[1] += ti.select(j < self.n_fluid, 1.0, 0.0)
+        acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)  # 0 beyond the support (skin)
+        acc[1] += ti.select(j < self.n_fluid and r_ij.norm_sqr() < self.h2, 1.0, 0.0)
 
     @ti.func
     def nonpressure_pass(self, nu, nu_b, g_scale):
@@ -339,7 +368,7 @@ class Solver:
         reduction that feeds the time step and the health check, written to ``out``:
         v_max, a_max, sum and max of the compression, non-finite and outside counts."""
         s = self.state
-        v_max, a_max, err_sum, err_max, bad, outside = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        v_max, a_max, err_sum, err_max, bad, outside, moved = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         margin = self.support
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
@@ -347,6 +376,8 @@ class Solver:
             v = s.v[i] + dt * a
             x, v = self.boundary.collide(s.x[i] + dt * v, v)
             s.x[i], s.v[i] = x, v
+            if ti.static(self.skin > 0):
+                ti.atomic_max(moved, self.grid.moved_sq(i, s.x))
             self._after_integrate(i)
             v2, a2 = v.norm_sqr(), a.norm_sqr()
             if not (ti.math.isinf(v2) or ti.math.isnan(v2) or ti.math.isnan(a2) or ti.math.isinf(a2)):
@@ -360,6 +391,6 @@ class Solver:
             for d in ti.static(range(self.dim)):
                 if not (-margin <= x[d] <= self.tank[d] + margin):
                     outside += 1.0
-        stats = ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside])
-        for k in ti.static(range(6)):
+        stats = ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside, moved])
+        for k in ti.static(range(7)):
             out[k] = stats[k]

@@ -40,6 +40,9 @@ class WCSPH(Solver):
             self.eos_stiffness = w.stiffness if w.stiffness > 0 else self.c**2  # k, m^2/s^2
         self.clamp = w.clamp_pressure
 
+    def neighbor_skin(self, scene) -> float:
+        return scene.wcsph.neighbor_skin
+
     def solve_pressure(self, dt: float) -> None:
         """All done in the step's one kernel: the equation of state inside the density
         pass (``_after_density``), then ``forces_pass``."""

@@ -41,6 +41,22 @@ def test_front_moves_forward(wcsph_run, pcisph_run):
         assert np.all(np.diff(front[:, 1]) > -0.01)  # no big step back
 
 
+def test_verlet_lists_change_rounding_only():
+    """WCSPH keeps its neighbour lists (skin 0.2 of the support) until a particle has
+    moved half the skin: the same 600 steps rebuilding every step end where they do, up
+    to the rounding of a different summation order, which grows in the splash (measured
+    after 600 steps: median 1e-6 m, max 5e-5 m; lists never rebuilt diverge by step 1164)."""
+    fixed = {"time.dt": 8e-5}  # the same steps for both
+    kept = run_scene("dam_break_2d", "wcsph", 600 * 8e-5, **fixed)
+    every_step = run_scene("dam_break_2d", "wcsph", 600 * 8e-5, **fixed, **{"wcsph.neighbor_skin": 0.0})
+    assert kept.solver.skin == pytest.approx(0.2) and every_step.solver.skin == 0
+    assert kept.metrics.steps == every_step.metrics.steps == every_step.solver.rebuilds == 600
+    assert kept.solver.rebuilds < kept.metrics.steps / 3  # the lists were kept most steps
+    drift = np.linalg.norm(kept.state.fluid("x") - every_step.state.fluid("x"), axis=1)
+    r = kept.scene.particles.radius
+    assert np.median(drift) < 1e-3 * r and drift.max() < 0.05 * r, (np.median(drift), drift.max())
+
+
 def test_pcisph_step_is_at_least_five_times_wcsph(wcsph_run, pcisph_run):
     w = wcsph_run.summary()
     p = pcisph_run.summary()

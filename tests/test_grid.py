@@ -9,21 +9,32 @@ from taichi_sph.grid import HashGrid
 SUPPORT = 0.1  # m
 
 
-def neighbour_sets(X: np.ndarray, dim: int, n_moving: int | None = None, slots: int = 32, linear: bool = True):
+def neighbour_sets(
+    X: np.ndarray,
+    dim: int,
+    n_moving: int | None = None,
+    slots: int = 32,
+    linear: bool = True,
+    skin: float = 0.0,
+    X_now: np.ndarray | None = None,
+):
+    """Neighbours within SUPPORT found by the grid: built at X with a list radius of
+    (1 + skin) SUPPORT, then walked at positions X_now (default X)."""
     n = len(X)
     x = ti.Vector.field(dim, ti.f32, n)
     x.from_numpy(X.astype(np.float32))
     domain = (0.3,) * dim if linear else None  # linear hash over a box (particles may lie outside)
-    grid = HashGrid(n, dim, SUPPORT, max_neighbors=slots, domain=domain)
+    grid = HashGrid(n, dim, (1.0 + skin) * SUPPORT, max_neighbors=slots, domain=domain)
     count = ti.field(ti.i32, n)
     id_sum = ti.field(ti.i64, n)
     id_sq = ti.field(ti.i64, n)
 
     @ti.func
     def visit(i, j, r_ij, acc: ti.template()):
-        acc[0] += 1
-        acc[1] += j
-        acc[2] += j * j
+        if r_ij.norm_sqr() < SUPPORT * SUPPORT:
+            acc[0] += 1
+            acc[1] += j
+            acc[2] += j * j
 
     @ti.kernel
     def run():
@@ -33,6 +44,8 @@ def neighbour_sets(X: np.ndarray, dim: int, n_moving: int | None = None, slots: 
             count[i], id_sum[i], id_sq[i] = acc[0], acc[1], acc[2]
 
     grid.build(x, n, n_moving)
+    if X_now is not None:
+        x.from_numpy(X_now.astype(np.float32))
     run()
     return count.to_numpy(), id_sum.to_numpy(), id_sq.to_numpy()
 
@@ -78,3 +91,19 @@ def test_static_particles_list_their_moving_neighbours(dim, slots):
     X[1000:1040] = X[1000]  # a crowded static spot: more neighbours than list slots
     for got, want in zip(neighbour_sets(X, dim, 1000, slots), brute_force(X, n_moving=1000)):
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_lists_with_a_skin_hold_while_particles_moved_less_than_half_of_it(dim):
+    """Verlet lists: built with radius (1 + skin) h, they still hold every pair closer
+    than h after each particle moved up to skin h / 2 (here, every one by about that)."""
+    skin = 0.3
+    rng = np.random.default_rng(30 + dim)
+    X = rng.uniform(0.0, 0.3, (2000, dim))
+    step = rng.normal(size=X.shape)
+    step *= 0.499 * skin * SUPPORT / np.linalg.norm(step, axis=1, keepdims=True)
+    X_now = X + step
+    got = neighbour_sets(X, dim, slots=128, skin=skin, X_now=X_now)
+    for g, want in zip(got, brute_force(X_now)):
+        np.testing.assert_array_equal(g, want)
+    assert got[0].sum() > brute_force(X)[0].sum() / 2  # pairs exist (a meaningful test)
