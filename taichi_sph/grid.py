@@ -100,6 +100,7 @@ class HashGrid:
         max_neighbors: int = 32,
         domain=None,
         track_motion: bool = False,
+        branch_free: bool = False,
     ):
         self.dim, self.capacity = dim, capacity
         self.h2 = radius * radius  # the neighbour radius: the support, plus the solver's skin
@@ -138,6 +139,7 @@ class HashGrid:
         else:
             self.cell = ti.Vector.field(dim, ti.i32, capacity)  # cell of each particle at build
         self.track_motion = track_motion
+        self.branch_free = branch_free  # list fill without data-dependent branches (see _fill_slots)
         if track_motion:
             self.x_built = ti.Vector.field(dim, float, capacity)  # positions at the last build, by id
         self.flag = ti.field(ti.i32, capacity)
@@ -303,15 +305,26 @@ class HashGrid:
     @ti.func
     def _fill_slots(self, i, xi, s0, s1, acc: ti.template()):
         """``_visit_fill`` for the particles of slots s0..s1-1, read in slot order from
-        ``sorted_x`` (only with distinct slots: no cell test needed)."""
+        ``sorted_x`` (only with distinct slots: no cell test needed). ``branch_free``:
+        every candidate is written at the list's end, which advances only for a
+        neighbour; no branch to mispredict in a disordered fluid (on a lattice the
+        branches predict well and the branching loop is faster)."""
         count = acc[0]
-        for k in range(self.start[s0], self.start[s1]):
-            if (xi - self.sorted_x[k]).norm_sqr() < self.h2:
+        if ti.static(self.branch_free):
+            last = self.max_neighbors - 1
+            for k in range(self.start[s0], self.start[s1]):
                 j = self.sorted_id[k]
-                if j != i:
-                    if count < self.max_neighbors:
-                        self.neighbors[i, count] = j
-                    count += 1
+                near = ti.select((xi - self.sorted_x[k]).norm_sqr() < self.h2, 1, 0) & ti.select(j != i, 1, 0)
+                self.neighbors[i, ti.min(count, last)] = j  # (a full list is not read: its particle scans cells)
+                count += near
+        else:
+            for k in range(self.start[s0], self.start[s1]):
+                if (xi - self.sorted_x[k]).norm_sqr() < self.h2:
+                    j = self.sorted_id[k]
+                    if j != i:
+                        if count < self.max_neighbors:
+                            self.neighbors[i, count] = j
+                        count += 1
         acc[0] = count
 
     @ti.func
