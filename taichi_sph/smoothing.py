@@ -36,14 +36,13 @@ class CubicSpline:
 
     @ti.func
     def grad(self, r_ij):
+        # branch-free like value(): dW/dr of both pieces, one selected (0 beyond the
+        # support, where u = 0, and at r = 0)
         r = r_ij.norm()
         q = r / self.h
-        dw = 0.0  # dW/dr
-        if r > 1e-9 * self.h:
-            if q <= 0.5:
-                dw = 6.0 * (3.0 * q * q - 2.0 * q)
-            elif q <= 1.0:
-                dw = -6.0 * (1.0 - q) ** 2
+        u = ti.max(1.0 - q, 0.0)
+        dw = ti.select(q <= 0.5, 6.0 * (3.0 * q * q - 2.0 * q), -6.0 * u * u)
+        dw = ti.select(r > 1e-9 * self.h, dw, 0.0)
         return (self.sigma * dw / (self.h * ti.max(r, 1e-12 * self.h))) * r_ij
 
 
