@@ -347,6 +347,20 @@ class HashGrid:
             self.scan_cells(i, x, visit, acc)  # (a static i still visits moving j only)
 
     @ti.func
+    def listed(self, i):
+        """Whether i's neighbours are all in its list (else its passes scan cells)."""
+        return self.n_neighbors[i] <= self.max_neighbors
+
+    @ti.func
+    def for_each_listed(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
+        """``visit(i, j, k, r_ij, acc)`` for the neighbour j in slot k of i's list; only
+        where ``listed(i)``. A caller can keep per-pair values by slot."""
+        xi = x[i]
+        for k in range(self.n_neighbors[i]):
+            j = self.neighbors[i, k]
+            visit(i, j, k, xi - x[j], acc)
+
+    @ti.func
     def scan_cells(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
         """Call ``visit(i, j, r_ij, acc)`` for every j != i with |x_i - x_j| < support."""
         if ti.static(self.linear):

@@ -107,11 +107,14 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     skin = scene.wcsph.neighbor_skin if (solver or scene.solver) == "wcsph" else 0.0
     if skin > 0:
         per_particle += dim * fp  # grid: x_built
-    per_particle += neighbor_slots(dim, scene.particles.support_factor * (1.0 + skin)) * INT  # grid: neighbour lists
+    slots = neighbor_slots(dim, scene.particles.support_factor * (1.0 + skin))
+    per_particle += slots * INT  # grid: neighbour lists
     table = _table_size(n)
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
     grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving
     fields = n * per_particle + grid_table
+    if (solver or scene.solver) == "pcisph":
+        fields += max(n_fluid, 1) * slots * dim * fp  # grad_w: a gradient per list slot of each fluid particle
     staging = n * dim * 8 * 4  # float64 lattice, meshgrid, unique keys, concatenation
     frame = n_fluid * (2 * dim + 2) * 4 + 1024  # float32 x v rho p, uncompressed
     return Estimate(n_fluid, n_boundary, int(fields), int(staging), int(frame))

@@ -38,6 +38,9 @@ class PCISPH(Solver):
         self.rho_pred = ti.field(float, n)
         if self.params.final_check:
             self.p_applied = ti.field(float, n)  # p before the last update: the one whose force moved x*
+        # grad W_ij at the step's positions, by list slot: every iteration's pressure
+        # force is taken at x(t) (sec. 3), so the gradients are computed once per step
+        self.grad_w = ti.Vector.field(self.dim, float, (max(state.n_fluid, 1), self.grid.max_neighbors))
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
@@ -86,13 +89,56 @@ class PCISPH(Solver):
             self.boundary.extrapolate_pass(g_scale)
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
+            s.a[i] = self.nonpressure_keeping_gradients(i, nu, nu_b, g_scale)
             a_p = ti.Vector.zero(float, self.dim)
             if ti.static(self.params.warm_start):
                 a_p = self.pressure_accel_at(i, s.x)
             else:
                 s.p[i] = 0.0
             self._predict_one(i, a_p, dt)
+
+    @ti.func
+    def nonpressure_keeping_gradients(self, i, nu, nu_b, g_scale):
+        """``nonpressure_at``, keeping each listed pair's grad W in ``grad_w``."""
+        a = ti.Vector.zero(float, self.dim)
+        if self.grid.listed(i):
+            acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
+            self.grid.for_each_listed(i, self.state.x, self._visit_keeping_gradient, acc)
+            a = g_scale * self.gravity
+            if ti.static(self.has_viscosity):
+                for d in ti.static(range(self.dim)):
+                    a[d] += acc[3 + d]
+        else:
+            a = self.nonpressure_at(i, nu, nu_b, g_scale)
+        return a
+
+    @ti.func
+    def _visit_keeping_gradient(self, i, j, k, r_ij, acc: ti.template()):
+        grad_w = self.W.grad(r_ij)
+        self.grad_w[i, k] = grad_w
+        if ti.static(self.has_viscosity):
+            a = self._viscosity_pair(i, j, r_ij, grad_w, acc[1], acc[2])
+            for d in ti.static(range(self.dim)):
+                acc[3 + d] += a[d]
+
+    @ti.func
+    def pressure_accel_kept(self, i):
+        """``pressure_accel_at`` the step's positions, from the kept gradients."""
+        a = ti.Vector.zero(float, self.dim)
+        if self.grid.listed(i):
+            acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
+            self.grid.for_each_listed(i, self.state.x, self._visit_pressure_kept, acc)
+            for d in ti.static(range(self.dim)):
+                a[d] = acc[1 + d]
+        else:
+            a = self.pressure_accel_at(i, self.state.x)
+        return a
+
+    @ti.func
+    def _visit_pressure_kept(self, i, j, k, r_ij, acc: ti.template()):
+        a = self._pressure_pair(j, acc[0], self.grad_w[i, k])
+        for d in ti.static(range(self.dim)):
+            acc[1 + d] += a[d]
 
     @ti.kernel
     def _measure(self, delta: float) -> float:
@@ -156,7 +202,7 @@ class PCISPH(Solver):
         """a_p from the current pressure, then v* = v + dt (a + a_p), x* = x + dt v*."""
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            self._predict_one(i, self.pressure_accel_at(i, self.state.x), dt)
+            self._predict_one(i, self.pressure_accel_kept(i), dt)
 
     @ti.func
     def _predict_one(self, i, a_p, dt):

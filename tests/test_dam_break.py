@@ -21,7 +21,15 @@ PAST_IMPACT_S = 0.6  # the surge hits the far wall at ~0.45 s; Algorithm 1's ord
 
 @pytest.fixture(scope="module")
 def pcisph_run():
-    return run_scene("dam_break_2d", "pcisph", PAST_IMPACT_S)
+    deepest = [0.0]  # m, deepest a fluid particle's centre got past a wall face, over every step
+
+    def track(sim):
+        x = sim.state.fluid("x")
+        deepest[0] = max(deepest[0], float(-x.min()), float((x - np.asarray(sim.scene.tank.size)).max()))
+
+    sim = run_scene("dam_break_2d", "pcisph", PAST_IMPACT_S, on_step=track)
+    sim.deepest_penetration = deepest[0]
+    return sim
 
 
 def test_count_mass_and_finite(wcsph_run, pcisph_run):
@@ -73,11 +81,13 @@ def test_pcisph_density_error_within_tolerance(pcisph_run):
 
 def test_pcisph_survives_the_impact_on_the_far_wall(pcisph_run):
     """Through the corner impact the step ends on a checked prediction (final_check):
-    every particle stays in the tank and no particle is squeezed far beyond the
-    tolerance (before, one reached 57 % compression and the run diverged)."""
+    at every step every particle stays in the tank, its centre at most a fifth of its
+    radius past a wall face (the wall's first particle row lies a radius behind it;
+    measured 0.5 mm = 0.1 r at the corner impact, t = 0.48 s), and no particle is
+    squeezed far beyond the tolerance (before, one reached 57 % compression and the run
+    diverged)."""
     assert pcisph_run.t >= PAST_IMPACT_S - 1e-9
-    x = pcisph_run.state.fluid("x")
-    assert np.all(x >= 0) and np.all(x <= np.asarray(pcisph_run.scene.tank.size))
+    assert pcisph_run.deepest_penetration < 0.2 * pcisph_run.scene.particles.radius, pcisph_run.deepest_penetration
     assert pcisph_run.metrics.err_max < 0.3  # the largest single-particle compression of the run
     assert pcisph_run.metrics.err_max_sum / pcisph_run.metrics.steps < 0.02  # per-step max, averaged
 
