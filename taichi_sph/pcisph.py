@@ -38,9 +38,10 @@ class PCISPH(Solver):
         self.rho_pred = ti.field(float, n)
         if self.params.final_check:
             self.p_applied = ti.field(float, n)  # p before the last update: the one whose force moved x*
-        # grad W_ij at the step's positions, by list slot: every iteration's pressure
-        # force is taken at x(t) (sec. 3), so the gradients are computed once per step
-        self.grad_w = ti.Vector.field(self.dim, float, (max(state.n_fluid, 1), self.grid.max_neighbors))
+        # grad W_ij / r_ij at the step's positions, by list slot: every iteration's
+        # pressure force is taken at x(t) (sec. 3), so the gradients are computed once
+        # per step (a scalar per pair: r_ij is read with x_j anyway)
+        self.grad_scale = ti.field(float, (max(state.n_fluid, 1), self.grid.max_neighbors))
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
@@ -99,7 +100,7 @@ class PCISPH(Solver):
 
     @ti.func
     def nonpressure_keeping_gradients(self, i, nu, nu_b, g_scale):
-        """``nonpressure_at``, keeping each listed pair's grad W in ``grad_w``."""
+        """``nonpressure_at``, keeping each listed pair's grad W / r_ij in ``grad_scale``."""
         a = ti.Vector.zero(float, self.dim)
         if self.grid.listed(i):
             acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
@@ -114,8 +115,9 @@ class PCISPH(Solver):
 
     @ti.func
     def _visit_keeping_gradient(self, i, j, k, r_ij, acc: ti.template()):
-        grad_w = self.W.grad(r_ij)
-        self.grad_w[i, k] = grad_w
+        scale = self.W.grad_scale(r_ij)
+        self.grad_scale[i, k] = scale
+        grad_w = scale * r_ij
         if ti.static(self.has_viscosity):
             a = self._viscosity_pair(i, j, r_ij, grad_w, acc[1], acc[2])
             for d in ti.static(range(self.dim)):
@@ -136,7 +138,7 @@ class PCISPH(Solver):
 
     @ti.func
     def _visit_pressure_kept(self, i, j, k, r_ij, acc: ti.template()):
-        a = self._pressure_pair(j, acc[0], self.grad_w[i, k])
+        a = self._pressure_pair(j, acc[0], self.grad_scale[i, k] * r_ij)
         for d in ti.static(range(self.dim)):
             acc[1 + d] += a[d]
 

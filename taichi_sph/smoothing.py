@@ -5,7 +5,8 @@
 - ``muller``: the report's set from Mueller, Charypar & Gross 2003: poly6 for values
   (eq. 20), spiky for gradients (eq. 21).
 
-Each kernel offers ``value(r)`` with r = |r_ij|, ``grad(r_ij)`` = grad_i W(r_ij), and
+Each kernel offers ``value(r)`` with r = |r_ij|, ``grad(r_ij)`` = grad_i W(r_ij) =
+``grad_scale(r_ij)`` r_ij, and
 ``grad_source(r)``: the kernel whose gradient ``grad`` is (``value`` itself for the
 cubic spline, the spiky kernel for the Mueller set).
 """
@@ -36,14 +37,18 @@ class CubicSpline:
 
     @ti.func
     def grad(self, r_ij):
-        # branch-free like value(): dW/dr of both pieces, one selected (0 beyond the
-        # support, where u = 0, and at r = 0)
+        return self.grad_scale(r_ij) * r_ij
+
+    @ti.func
+    def grad_scale(self, r_ij):
+        """The scalar s with grad W = s r_ij. Branch-free like value(): dW/dr of both
+        pieces, one selected (0 beyond the support, where u = 0, and at r = 0)."""
         r = r_ij.norm()
         q = r / self.h
         u = ti.max(1.0 - q, 0.0)
         dw = ti.select(q <= 0.5, 6.0 * (3.0 * q * q - 2.0 * q), -6.0 * u * u)
         dw = ti.select(r > 1e-9 * self.h, dw, 0.0)
-        return (self.sigma * dw / (self.h * ti.max(r, 1e-12 * self.h))) * r_ij
+        return self.sigma * dw / (self.h * ti.max(r, 1e-12 * self.h))
 
 
 @ti.data_oriented
@@ -75,11 +80,16 @@ class Muller:
 
     @ti.func
     def grad(self, r_ij):
+        return self.grad_scale(r_ij) * r_ij
+
+    @ti.func
+    def grad_scale(self, r_ij):
+        """The scalar s with grad W = s r_ij."""
         r = r_ij.norm()
-        g = ti.Vector.zero(float, self.dim)
+        s = 0.0
         if 1e-9 * self.h < r <= self.h:
-            g = (self.spiky_grad * (self.h - r) ** 2 / r) * r_ij
-        return g
+            s = self.spiky_grad * (self.h - r) ** 2 / r
+        return s
 
 
 def lattice_sums(W, dim: int, spacing: float) -> dict:
