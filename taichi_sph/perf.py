@@ -166,16 +166,13 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
 
 def measure_run(scene, solver: str, sim_time: float) -> dict:
     """The first ``sim_time`` simulated seconds, timed whole after the first step (which
-    compiles; with a list skin, until the first step keeping the lists, which compiles
-    its own kernel); errors and iterations over every step."""
+    compiles); errors and iterations over every step."""
     from .simulation import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(scene, solver=solver)
     sv = sim.solver
     sim.step()
-    while sv.skin > 0 and sv.rebuilds == sim.metrics.steps and sim.t < sim_time:
-        sim.step()  # until a step keeping the lists, which compiles its own kernel
     setup_s, t_first, steps0, rebuilds0 = time.perf_counter() - t0, sim.t, sim.metrics.steps, sv.rebuilds
     start = time.perf_counter()
     while sim.t < sim_time - 1e-12:

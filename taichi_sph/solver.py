@@ -115,6 +115,10 @@ class Solver:
         self.grid.build(s.x, s.n, self.n_fluid)
         self.boundary.prepare(self)
         self.compute_density()  # rho, neighbour counts at t = 0
+        if self.skin > 0 and not self.iterates:
+            # compile the step that keeps the lists now, not inside a timed step: with
+            # dt = 0 it moves nothing, and what it writes every step recomputes first
+            self._whole_step(self.viscosity, self.boundary_viscosity, 0.0, 0.0, self._stats_out, False)
 
     # --- the step -------------------------------------------------------------
     # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
