@@ -272,7 +272,10 @@ class Solver:
     @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):
         acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)  # 0 beyond the support (skin)
-        acc[1] += ti.select(j < self.n_fluid and r_ij.norm_sqr() < self.h2, 1.0, 0.0)
+        fluid = j < self.n_fluid
+        if ti.static(self.skin > 0):  # lists reach beyond the support: count only within it
+            fluid = fluid and r_ij.norm_sqr() < self.h2
+        acc[1] += ti.select(fluid, 1.0, 0.0)
 
     @ti.func
     def nonpressure_pass(self, nu, nu_b, g_scale):
