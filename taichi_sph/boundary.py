@@ -76,10 +76,12 @@ class ParticleWalls:
 
     @ti.func
     def extrapolate_pass(self, g_scale):
-        """p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, >= 0."""
-        s = self.solver.state
-        ti.loop_config(serialize=self.solver.grid.serial_passes)
-        for b in range(self.solver.n_fluid, s.n):
+        """p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, >= 0,
+        for the walls with fluid in their lists (no other wall's p is read)."""
+        s, grid = self.solver.state, self.solver.grid
+        ti.loop_config(serialize=grid.serial_passes)
+        for q in range(grid.n_near_static[None]):
+            b = grid.near_static[q]
             acc = ti.Vector([0.0, 0.0, 0.0, g_scale])
             self.solver.grid.for_each_neighbor(b, s.x, self._visit_pressure, acc)
             p = 0.0

@@ -1,8 +1,9 @@
 """Hashed uniform grid rebuilt each step by a counting sort, and the ONE neighbour loop.
 
-Cells have the support radius as edge (half that along x with the linear hash), so
-neighbours of a particle lie in the rows of cells around its own. A cell maps to one
-of ``table_size`` slots (twice the particle count, a power of two) by a spatial hash.
+Cells have the support radius as edge (a quarter of that along x with the linear hash),
+so neighbours of a particle lie in the rows of cells around its own. A cell maps to one
+of ``table_size`` slots (a power of two, at least twice the particle count and, with a
+domain, up to 8 per particle so that every cell of its box has one) by a spatial hash.
 With a known domain (the tank) the hash is the cell's index in a box around it, x
 fastest, modulo the table size: cells close in space get close slots, so particles
 reordered by slot are ordered in space (``compute_order``). A particle outside the box
@@ -37,7 +38,11 @@ HASH_PRIMES = (73856093, 19349663, 83492791)
 
 
 DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
-X_SPLIT = 2  # linear hash: cells along x are support / X_SPLIT wide
+# linear hash: cells along x are support / X_SPLIT wide. Candidates per neighbour in a
+# 3D list fill: 3.95 at 2, 3.47 at 4 (fill 4 % faster); cells also split across x cut
+# the candidates further but cost more in per-row work than they save (measured).
+X_SPLIT = 4
+TABLE_PER_PARTICLE = 8  # most slots per particle spent to give every cell of the box its own
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
 # Particles up to which the CPU runs every per-particle pass on one thread. A parallel
 # loop costs 60-110 us of thread-pool wake-up on the 2-core test machine whatever its
@@ -97,10 +102,9 @@ class HashGrid:
         dim: int,
         radius: float,
         deterministic: bool = True,
-        max_neighbors: int = 32,
+        list_slots: int = 32,
         domain=None,
         track_motion: bool = False,
-        branch_free: bool = False,
     ):
         self.dim, self.capacity = dim, capacity
         self.h2 = radius * radius  # the neighbour radius: the support, plus the solver's skin
@@ -109,7 +113,10 @@ class HashGrid:
         # is one slot range whose ends can then be trimmed to the support sphere.
         split = X_SPLIT if self.linear else 1
         self.cell_size = (radius / split,) + (radius,) * (dim - 1)  # m, edge per axis
-        self.table_size = _next_pow2(2 * capacity)
+        cells = [math.ceil(L / h) + 2 * DOMAIN_MARGIN for L, h in zip(domain, self.cell_size)] if self.linear else [0]
+        # a slot for each cell of the box, where that costs at most TABLE_PER_PARTICLE per particle
+        box_slots = int(np.prod(cells))
+        self.table_size = _next_pow2(max(2 * capacity, min(box_slots, TABLE_PER_PARTICLE * capacity)))
         self.n_blocks = self.table_size // SCAN_BLOCK
         self.deterministic = deterministic
         self.count = ti.field(ti.i32, self.table_size)
@@ -118,18 +125,24 @@ class HashGrid:
         self.slot = ti.field(ti.i32, capacity)
         self.rank = ti.field(ti.i32, capacity)  # position of a particle within its slot
         self.sorted_id = ti.field(ti.i32, capacity)  # particle ids ordered by slot
-        self.max_neighbors = max_neighbors
+        # A list row has list_slots entries (a multiple of 8 keeps rows aligned): the last
+        # is the branch-free fill's scratch, written past a full list.
+        self.list_slots = list_slots
+        self.max_neighbors = list_slots - 1
         self.n_neighbors = ti.field(ti.i32, capacity)  # true count, may exceed max_neighbors
-        self.neighbors = ti.field(ti.i32, (capacity, max_neighbors))
+        self.neighbors = ti.field(ti.i32, (capacity, list_slots))
         self.most = ti.field(ti.i32, ())  # largest neighbour count at the last build
         self.last_n = capacity
         self.n_moving = ti.field(ti.i32, ())  # ids from here on are static (walls)
+        # static particles with a moving neighbour at the last build, the first n_near_static
+        # (in first-touch order): a pass over walls need visit only these
+        self.near_static = ti.field(ti.i32, max(capacity, 1))
+        self.n_near_static = ti.field(ti.i32, ())
         on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
         self.serial_passes = on_cpu and capacity <= SERIAL_PASSES_MAX  # see SERIAL_PASSES_MAX
         self.distinct_slots = False  # whether no two cells share a slot
         if self.linear:
-            cells = [math.ceil(L / h) + 2 * DOMAIN_MARGIN for L, h in zip(domain, self.cell_size)]
             self.strides = tuple(int(np.prod(cells[:d])) for d in range(dim))
             self.cell_lo = (-DOMAIN_MARGIN,) * dim  # first and last cell of the box per axis
             self.cell_hi = tuple(c - DOMAIN_MARGIN - 1 for c in cells)
@@ -139,7 +152,6 @@ class HashGrid:
         else:
             self.cell = ti.Vector.field(dim, ti.i32, capacity)  # cell of each particle at build
         self.track_motion = track_motion
-        self.branch_free = branch_free  # list fill without data-dependent branches (see _fill_slots)
         if track_motion:
             self.x_built = ti.Vector.field(dim, float, capacity)  # positions at the last build, by id
         self.flag = ti.field(ti.i32, capacity)
@@ -236,6 +248,7 @@ class HashGrid:
             if i >= n_moving:
                 self.n_neighbors[i] = 0
         most = 0
+        self.n_near_static[None] = 0
         ti.loop_config(serialize=self.serial_passes)
         for i in range(n_moving):
             count = self._fill_list(i, x)
@@ -247,7 +260,8 @@ class HashGrid:
             on_list(i)
         self.most[None] = most
         if ti.static(not self.serial_passes):  # (one thread appended in order already)
-            for b in range(n_moving, n):  # sort each short list: the order must not depend on threads
+            for w in range(self.n_near_static[None]):  # sort each short list: the order must not depend on threads
+                b = self.near_static[w]
                 m = ti.min(self.n_neighbors[b], self.max_neighbors)
                 for k in range(1, m):
                     key = self.neighbors[b, k]
@@ -263,6 +277,8 @@ class HashGrid:
             k = ti.atomic_add(self.n_neighbors[j], 1)
             if k < self.max_neighbors:
                 self.neighbors[j, k] = i
+            if k == 0:
+                self.near_static[ti.atomic_add(self.n_near_static[None], 1)] = j
 
     @ti.func
     def moved_sq(self, i, x: ti.template()):
@@ -305,26 +321,17 @@ class HashGrid:
     @ti.func
     def _fill_slots(self, i, xi, s0, s1, acc: ti.template()):
         """``_visit_fill`` for the particles of slots s0..s1-1, read in slot order from
-        ``sorted_x`` (only with distinct slots: no cell test needed). ``branch_free``:
-        every candidate is written at the list's end, which advances only for a
-        neighbour; no branch to mispredict in a disordered fluid (on a lattice the
-        branches predict well and the branching loop is faster)."""
+        ``sorted_x`` (only with distinct slots: no cell test needed). Branch-free: every
+        candidate is written at the list's end, which advances only for a neighbour, so
+        no branch mispredicts in a disordered fluid (whole 1 s PCISPH runs: 5-7 % faster
+        than a branching fill, which wins only on the initial lattice)."""
         count = acc[0]
-        if ti.static(self.branch_free):
-            last = self.max_neighbors - 1
-            for k in range(self.start[s0], self.start[s1]):
-                j = self.sorted_id[k]
-                near = ti.select((xi - self.sorted_x[k]).norm_sqr() < self.h2, 1, 0) & ti.select(j != i, 1, 0)
-                self.neighbors[i, ti.min(count, last)] = j  # (a full list is not read: its particle scans cells)
-                count += near
-        else:
-            for k in range(self.start[s0], self.start[s1]):
-                if (xi - self.sorted_x[k]).norm_sqr() < self.h2:
-                    j = self.sorted_id[k]
-                    if j != i:
-                        if count < self.max_neighbors:
-                            self.neighbors[i, count] = j
-                        count += 1
+        for k in range(self.start[s0], self.start[s1]):
+            j = self.sorted_id[k]
+            near = ti.select((xi - self.sorted_x[k]).norm_sqr() < self.h2, 1, 0) & ti.select(j != i, 1, 0)
+            # past a full list, into the scratch slot (an overfull list is not read: its particle scans cells)
+            self.neighbors[i, ti.min(count, self.max_neighbors)] = j
+            count += near
         acc[0] = count
 
     @ti.func

@@ -83,11 +83,20 @@ def neighbor_slots(dim: int, support_factor: float) -> int:
     return max(16, (3 * lattice + 8 + 7) // 8 * 8)
 
 
-def _table_size(capacity: int, block: int = 1024) -> int:
+def _table_size(capacity: int, box_cells: int, block: int = 1024) -> int:
+    """``HashGrid.table_size``: a power of two, at least twice the particles and, up to 8
+    slots a particle, one per cell of the hashing box."""
     p = block
-    while p < 2 * capacity:
+    while p < max(2 * capacity, min(box_cells, 8 * capacity)):
         p *= 2
     return p
+
+
+def _box_cells(scene, list_radius: float) -> int:
+    """Cells of ``HashGrid``'s box around the tank: list_radius wide, a quarter of that
+    along x, 4 cells of margin on each side."""
+    sizes = (list_radius / 4,) + (list_radius,) * (scene.dim - 1)
+    return math.prod(math.ceil(L / h) + 8 for L, h in zip(scene.tank.size, sizes))
 
 
 def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
@@ -102,14 +111,16 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     per_particle += dim * fp  # solver: a_p
     if (solver or scene.solver) == "pcisph":
         per_particle += (dim + 2) * fp  # x_pred, rho_pred, p_applied
-    per_particle += (dim + 7) * INT  # grid: cell (shared slots), slot, rank, sorted_id, n_neighbors, flags, order
+    # grid: cell (shared slots), slot, rank, sorted_id, n_neighbors, flags, order, near_static
+    per_particle += (dim + 8) * INT
     per_particle += dim * fp  # grid: sorted_x
     skin = scene.wcsph.neighbor_skin if (solver or scene.solver) == "wcsph" else 0.0
     if skin > 0:
         per_particle += dim * fp  # grid: x_built
     slots = neighbor_slots(dim, scene.particles.support_factor * (1.0 + skin))
-    per_particle += slots * INT  # grid: neighbour lists
-    table = _table_size(n)
+    per_particle += slots * INT  # grid: neighbour lists (the fill's scratch slot included)
+    support = scene.particles.support_factor * scene.particles.radius
+    table = _table_size(n, _box_cells(scene, (1.0 + skin) * support))
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
     grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving
     fields = n * per_particle + grid_table

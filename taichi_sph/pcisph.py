@@ -41,7 +41,7 @@ class PCISPH(Solver):
         # grad W_ij / r_ij at the step's positions, by list slot: every iteration's
         # pressure force is taken at x(t) (sec. 3), so the gradients are computed once
         # per step (a scalar per pair: r_ij is read with x_j anyway)
-        self.grad_scale = ti.field(float, (max(state.n_fluid, 1), self.grid.max_neighbors))
+        self.grad_scale = ti.field(float, (max(state.n_fluid, 1), self.grid.list_slots))
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8

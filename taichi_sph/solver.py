@@ -73,9 +73,6 @@ class Solver:
         self.rebuilds = 0  # grid rebuilds so far (every step without skin)
         list_radius = (1.0 + self.skin) * self.support
         slots = list_capacity(self.dim, list_radius / (2.0 * self.radius))
-        # With a skin the lists are rebuilt when the fluid is in motion, where a branching
-        # list fill mispredicts (on the initial lattice, where it predicts well, the lists
-        # are rarely rebuilt).
         self.grid = HashGrid(
             state.n,
             self.dim,
@@ -84,7 +81,6 @@ class Solver:
             slots,
             domain=scene.tank.size,
             track_motion=self.skin > 0,
-            branch_free=self.skin > 0,
         )
         self.steps_since_reorder = 0
         self.phase_times: dict | None = None  # see _lap

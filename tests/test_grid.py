@@ -24,7 +24,7 @@ def neighbour_sets(
     x = ti.Vector.field(dim, ti.f32, n)
     x.from_numpy(X.astype(np.float32))
     domain = (0.3,) * dim if linear else None  # linear hash over a box (particles may lie outside)
-    grid = HashGrid(n, dim, (1.0 + skin) * SUPPORT, max_neighbors=slots, domain=domain)
+    grid = HashGrid(n, dim, (1.0 + skin) * SUPPORT, list_slots=slots, domain=domain)
     count = ti.field(ti.i32, n)
     id_sum = ti.field(ti.i64, n)
     id_sq = ti.field(ti.i64, n)
