@@ -15,6 +15,7 @@ measured (``PEER_ERROR``): compression max(rho/rho0 - 1, 0), its mean and its ma
 over fluid particles, each averaged over the steps.
 """
 
+import math
 import time
 
 import numpy as np
@@ -74,8 +75,9 @@ def field_bytes(*owners) -> int:
 
 
 def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
-    """ms per pass, each run alone ``repeats`` times on the current state (a step fuses
-    them into two kernels, so this includes one kernel launch per pass)."""
+    """ms per pass: the fastest of ``repeats`` runs of it alone on the current state (a
+    step fuses them into two kernels, so this includes one kernel launch per pass; the
+    fastest, since one stall of a shared machine would dominate a mean of 20)."""
     sv = sim.solver
     dt, g = sim.dt, sv.gravity_scale
     delta = sv.delta(dt) if hasattr(sv, "delta") else 0.0
@@ -91,11 +93,13 @@ def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
     for name, run in runs.items():
         run()
         ti.sync()
-        start = time.perf_counter()
+        fastest = math.inf
         for _ in range(repeats):
+            start = time.perf_counter()
             run()
-        ti.sync()
-        out[name] = 1000.0 * (time.perf_counter() - start) / repeats
+            ti.sync()
+            fastest = min(fastest, time.perf_counter() - start)
+        out[name] = 1000.0 * fastest
     return out
 
 
