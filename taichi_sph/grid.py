@@ -33,16 +33,9 @@ import math
 import numpy as np
 import taichi as ti
 
-SCAN_BLOCK = 1024
+from .grid_layout import DOMAIN_MARGIN, SCAN_BLOCK, box_cells, cell_size, table_size
+
 HASH_PRIMES = (73856093, 19349663, 83492791)
-
-
-DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
-# linear hash: cells along x are support / X_SPLIT wide. Candidates per neighbour in a
-# 3D list fill: 3.95 at 2, 3.47 at 4 (fill 4 % faster); cells also split across x cut
-# the candidates further but cost more in per-row work than they save (measured).
-X_SPLIT = 4
-TABLE_PER_PARTICLE = 8  # most slots per particle spent to give every cell of the box its own
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
 # Particles up to which the CPU runs every per-particle pass on one thread. A parallel
 # loop costs 60-110 us of thread-pool wake-up on the 2-core test machine whatever its
@@ -71,13 +64,6 @@ def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.templat
         dst[n] = running
     for k in range(n):
         dst[k] += block_sum[k // SCAN_BLOCK]
-
-
-def _next_pow2(n: int) -> int:
-    p = SCAN_BLOCK
-    while p < n:
-        p *= 2
-    return p
 
 
 def lattice_neighbors(dim: int, support_in_spacings: float) -> int:
@@ -109,14 +95,9 @@ class HashGrid:
         self.dim, self.capacity = dim, capacity
         self.h2 = radius * radius  # the neighbour radius: the support, plus the solver's skin
         self.linear = domain is not None
-        # With the linear hash, cells are X_SPLIT times narrower along x: a row of cells
-        # is one slot range whose ends can then be trimmed to the support sphere.
-        split = X_SPLIT if self.linear else 1
-        self.cell_size = (radius / split,) + (radius,) * (dim - 1)  # m, edge per axis
-        cells = [math.ceil(L / h) + 2 * DOMAIN_MARGIN for L, h in zip(domain, self.cell_size)] if self.linear else [0]
-        # a slot for each cell of the box, where that costs at most TABLE_PER_PARTICLE per particle
-        box_slots = int(np.prod(cells))
-        self.table_size = _next_pow2(max(2 * capacity, min(box_slots, TABLE_PER_PARTICLE * capacity)))
+        self.cell_size = cell_size(radius, dim, self.linear)  # m, edge per axis
+        cells = box_cells(domain, self.cell_size) if self.linear else [0]
+        self.table_size = table_size(capacity, math.prod(cells))
         self.n_blocks = self.table_size // SCAN_BLOCK
         self.deterministic = deterministic
         self.count = ti.field(ti.i32, self.table_size)

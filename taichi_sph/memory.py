@@ -19,6 +19,8 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from .grid_layout import box_cells, cell_size, table_size
+
 INT = 4  # bytes of an i32 field entry
 # Fields are multiplied by this: Taichi's runtime and allocator rounding, to_numpy copies
 # made for frames and checkpoints, and per-particle fields added later (e.g. a sort buffer).
@@ -83,22 +85,6 @@ def neighbor_slots(dim: int, support_factor: float) -> int:
     return max(16, (3 * lattice + 8 + 7) // 8 * 8)
 
 
-def _table_size(capacity: int, box_cells: int, block: int = 1024) -> int:
-    """``HashGrid.table_size``: a power of two, at least twice the particles and, up to 8
-    slots a particle, one per cell of the hashing box."""
-    p = block
-    while p < max(2 * capacity, min(box_cells, 8 * capacity)):
-        p *= 2
-    return p
-
-
-def _box_cells(scene, list_radius: float) -> int:
-    """Cells of ``HashGrid``'s box around the tank: list_radius wide, a quarter of that
-    along x, 4 cells of margin on each side."""
-    sizes = (list_radius / 4,) + (list_radius,) * (scene.dim - 1)
-    return math.prod(math.ceil(L / h) + 8 for L, h in zip(scene.tank.size, sizes))
-
-
 def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     """Bytes the run's fields need, from particle counts only."""
     fp = 8 if f64 else 4
@@ -120,7 +106,8 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     slots = neighbor_slots(dim, scene.particles.support_factor * (1.0 + skin))
     per_particle += slots * INT  # grid: neighbour lists (the fill's scratch slot included)
     support = scene.particles.support_factor * scene.particles.radius
-    table = _table_size(n, _box_cells(scene, (1.0 + skin) * support))
+    cells = box_cells(scene.tank.size, cell_size((1.0 + skin) * support, dim, linear=True))
+    table = table_size(n, math.prod(cells))
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
     grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving
     fields = n * per_particle + grid_table

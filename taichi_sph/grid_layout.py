@@ -1,0 +1,35 @@
+"""Sizes of the hashed grid, without Taichi: ``grid.HashGrid`` lays itself out with
+these, and ``memory`` estimates the grid's bytes with the same numbers."""
+
+import math
+
+SCAN_BLOCK = 1024  # the table's size is a multiple of this (blocks of the prefix sum)
+DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
+# linear hash: cells along x are support / X_SPLIT wide. Candidates per neighbour in a
+# 3D list fill: 3.95 at 2, 3.47 at 4 (fill 4 % faster); cells also split across x cut
+# the candidates further but cost more in per-row work than they save (measured).
+X_SPLIT = 4
+TABLE_PER_PARTICLE = 8  # most slots per particle spent to give every cell of the box its own
+
+
+def cell_size(radius: float, dim: int, linear: bool) -> tuple:
+    """m, the cell edge per axis: the neighbour radius, X_SPLIT times less along x with
+    the linear hash (a row of cells is one slot range whose ends can then be trimmed
+    to the support sphere)."""
+    split = X_SPLIT if linear else 1
+    return (radius / split,) + (radius,) * (dim - 1)
+
+
+def box_cells(domain, cell: tuple) -> list:
+    """Cells per axis of the hashing box: the domain plus DOMAIN_MARGIN cells each side."""
+    return [math.ceil(L / h) + 2 * DOMAIN_MARGIN for L, h in zip(domain, cell)]
+
+
+def table_size(capacity: int, box_slots: int = 0) -> int:
+    """Slots: a power of two, at least twice the particles and, where that costs at most
+    TABLE_PER_PARTICLE slots a particle, one per cell of the box (``box_slots``)."""
+    need = max(2 * capacity, min(box_slots, TABLE_PER_PARTICLE * capacity))
+    p = SCAN_BLOCK
+    while p < need:
+        p *= 2
+    return p
