@@ -66,20 +66,6 @@ def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.templat
         dst[k] += block_sum[k // SCAN_BLOCK]
 
 
-def lattice_neighbors(dim: int, support_in_spacings: float) -> int:
-    """Neighbours within the support of a particle on a full lattice (self excluded)."""
-    k = int(support_in_spacings) + 1
-    axes = np.meshgrid(*[np.arange(-k, k + 1)] * dim, indexing="ij")
-    r2 = sum(a.astype(float) ** 2 for a in axes)
-    return int(np.count_nonzero((r2 > 0) & (r2 < support_in_spacings**2)))
-
-
-def list_capacity(dim: int, support_in_spacings: float) -> int:
-    """Slots per particle: three times the lattice count (compressed splashes, walls)."""
-    n = 3 * lattice_neighbors(dim, support_in_spacings) + 8
-    return max(16, (n + 7) // 8 * 8)
-
-
 @ti.data_oriented
 class HashGrid:
     def __init__(
@@ -236,8 +222,7 @@ class HashGrid:
             self.n_neighbors[i] = count
             ti.atomic_max(most, count)
             if n_moving < n:
-                acc = ti.Vector([n_moving])
-                self.for_each_neighbor(i, x, self._visit_transpose, acc)
+                self._tell_static(i, x, count, n_moving)
             on_list(i)
         self.most[None] = most
         if ti.static(not self.serial_passes):  # (one thread appended in order already)
@@ -253,13 +238,30 @@ class HashGrid:
                     self.neighbors[b, q + 1] = key
 
     @ti.func
+    def _tell_static(self, i, x: ti.template(), count, n_moving):
+        """Append moving i to the list of each static neighbour (transposition), from
+        i's list just written (no positions read), or from the cells if it overflowed."""
+        if count <= self.max_neighbors:
+            for k in range(count):
+                j = self.neighbors[i, k]
+                if j >= n_moving:
+                    self._append_to_static(j, i)
+        else:
+            acc = ti.Vector([n_moving])
+            self.scan_cells(i, x, self._visit_transpose, acc)
+
+    @ti.func
     def _visit_transpose(self, i, j, r_ij, acc: ti.template()):
         if j >= acc[0]:
-            k = ti.atomic_add(self.n_neighbors[j], 1)
-            if k < self.max_neighbors:
-                self.neighbors[j, k] = i
-            if k == 0:
-                self.near_static[ti.atomic_add(self.n_near_static[None], 1)] = j
+            self._append_to_static(j, i)
+
+    @ti.func
+    def _append_to_static(self, j, i):
+        k = ti.atomic_add(self.n_neighbors[j], 1)
+        if k < self.max_neighbors:
+            self.neighbors[j, k] = i
+        if k == 0:
+            self.near_static[ti.atomic_add(self.n_near_static[None], 1)] = j
 
     @ti.func
     def moved_sq(self, i, x: ti.template()):

@@ -11,7 +11,6 @@ new field shows up as a failing test rather than a silent underestimate.
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import shutil
@@ -19,7 +18,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from .grid_layout import box_cells, cell_size, table_size
+from .grid_layout import box_cells, cell_size, list_slots, table_size
 
 INT = 4  # bytes of an i32 field entry
 # Fields are multiplied by this: Taichi's runtime and allocator rounding, to_numpy copies
@@ -74,17 +73,6 @@ def boundary_count(scene) -> int:
     return math.prod(n + 2 * layers for n in inner) - math.prod(inner)
 
 
-def neighbor_slots(dim: int, support_factor: float) -> int:
-    """Neighbour-list slots per particle, as ``grid.list_capacity``: three times the
-    count of lattice points (spacing 2r) within the list radius (``support_factor`` r,
-    the skin included), plus 8, rounded up to 8."""
-    s = support_factor / 2.0  # support in lattice spacings
-    k = int(s) + 1
-    r = range(-k, k + 1)
-    lattice = sum(1 for c in itertools.product(r, repeat=dim) if 0 < sum(a * a for a in c) < s * s)
-    return max(16, (3 * lattice + 8 + 7) // 8 * 8)
-
-
 def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     """Bytes the run's fields need, from particle counts only."""
     fp = 8 if f64 else 4
@@ -103,7 +91,7 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     skin = scene.wcsph.neighbor_skin if (solver or scene.solver) == "wcsph" else 0.0
     if skin > 0:
         per_particle += dim * fp  # grid: x_built
-    slots = neighbor_slots(dim, scene.particles.support_factor * (1.0 + skin))
+    slots = list_slots(dim, scene.particles.support_factor * (1.0 + skin) / 2.0)
     per_particle += slots * INT  # grid: neighbour lists (the fill's scratch slot included)
     support = scene.particles.support_factor * scene.particles.radius
     cells = box_cells(scene.tank.size, cell_size((1.0 + skin) * support, dim, linear=True))

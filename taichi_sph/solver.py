@@ -18,7 +18,8 @@ import numpy as np
 import taichi as ti
 
 from . import terms
-from .grid import HashGrid, list_capacity
+from .grid import HashGrid
+from .grid_layout import list_slots
 from .particles import ParticleState
 from .smoothing import make_kernel
 
@@ -72,7 +73,7 @@ class Solver:
         self.rebuild_due = True  # whether the next step rebuilds grid and lists
         self.rebuilds = 0  # grid rebuilds so far (every step without skin)
         list_radius = (1.0 + self.skin) * self.support
-        slots = list_capacity(self.dim, list_radius / (2.0 * self.radius))
+        slots = list_slots(self.dim, list_radius / (2.0 * self.radius))
         self.grid = HashGrid(
             state.n,
             self.dim,
