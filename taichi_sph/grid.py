@@ -19,9 +19,9 @@ iteration) walks a short list instead of 3^dim cells. The radius is the support,
 support plus a skin (Verlet lists): a solver then keeps the lists for as long as no
 particle has moved more than half the skin since the build (``track_motion`` keeps the
 positions of the build), so they still hold every pair within the support. A particle
-with more neighbours than slots is never truncated: its passes scan the cells instead. The loop that fills
-a list also hands it, still in cache, to the caller's per-particle hook (the solvers'
-density).
+with more neighbours than slots is never truncated: its passes scan the cells instead.
+The loop that fills a list also hands it, still in cache, to the caller's per-particle
+hook (the solvers' density).
 
 The grid takes positions as an argument and knows nothing of particle state: PCISPH
 evaluates its predicted densities at predicted positions over the lists built from the
