@@ -81,6 +81,7 @@ class HashGrid:
         self.dim, self.capacity = dim, capacity
         self.h2 = radius * radius  # the neighbour radius: the support, plus the solver's skin
         self.linear = domain is not None
+        self.n_rows = 3 ** (dim - 1)  # rows of cells along x around a particle's cell
         self.cell_size = cell_size(radius, dim, self.linear)  # m, edge per axis
         cells = box_cells(domain, self.cell_size) if self.linear else [0]
         self.table_size = table_size(capacity, math.prod(cells))
@@ -294,28 +295,43 @@ class HashGrid:
     @ti.func
     def _fill_list(self, i, x: ti.template()):
         """Write i's neighbours into its list; returns their number (may exceed the slots)."""
-        acc = ti.Vector([0, i])
+        count = 0
         if ti.static(self.distinct_slots):
-            self._scan_rows(i, x, self._visit_fill, acc, fill=True)
+            count = self._fill_rows(i, x[i])
         else:
+            acc = ti.Vector([0, i])
             self.scan_cells(i, x, self._visit_fill, acc)
-        return acc[0]
+            count = acc[0]
+        return count
 
     @ti.func
-    def _fill_slots(self, i, xi, s0, s1, acc: ti.template()):
-        """``_visit_fill`` for the particles of slots s0..s1-1, read in slot order from
-        ``sorted_x`` (only with distinct slots: no cell test needed). Branch-free: every
+    def _fill_rows(self, i, xi):
+        """With distinct slots (no cell test needed): first the sorted-id range of every
+        row (``_row_span``), then the candidates of each range, read in slot order from
+        ``sorted_x``. Looking the ranges up before the first candidate keeps their loads
+        off the path that restarts after each row's mispredicted loop exit (list fill
+        -25 to -30 % in 2D and 3D, the same lists; rows are loops, not unrolled: unrolled,
+        a 3D PCISPH scene took 15-17 s to compile instead of 8-10). Branch-free: every
         candidate is written at the list's end, which advances only for a neighbour, so
         no branch mispredicts in a disordered fluid (whole 1 s PCISPH runs: 5-7 % faster
-        than a branching fill, which wins only on the initial lattice)."""
-        count = acc[0]
-        for k in range(self.start[s0], self.start[s1]):
-            j = self.sorted_id[k]
-            near = ti.select((xi - self.sorted_x[k]).norm_sqr() < self.h2, 1, 0) & ti.select(j != i, 1, 0)
-            # past a full list, into the scratch slot (an overfull list is not read: its particle scans cells)
-            self.neighbors[i, ti.min(count, self.max_neighbors)] = j
-            count += near
-        acc[0] = count
+        than a branching fill)."""
+        c = self.cell_of(xi)
+        k0 = ti.Vector([0] * self.n_rows)
+        k1 = ti.Vector([0] * self.n_rows)
+        for r in range(self.n_rows):
+            reached, lo, hi = self._row_span(xi, c, r)
+            if reached:
+                s = self.hash(lo)
+                k0[r], k1[r] = self.start[s], self.start[s + hi[0] - lo[0] + 1]
+        count = 0
+        for r in range(self.n_rows):
+            for k in range(k0[r], k1[r]):
+                j = self.sorted_id[k]
+                near = ti.select((xi - self.sorted_x[k]).norm_sqr() < self.h2, 1, 0) & ti.select(j != i, 1, 0)
+                # past a full list, into the scratch slot (an overfull list is not read: its particle scans cells)
+                self.neighbors[i, ti.min(count, self.max_neighbors)] = j
+                count += near
+        return count
 
     @ti.func
     def _visit_fill(self, i, j, r_ij, acc: ti.template()):
@@ -364,35 +380,41 @@ class HashGrid:
                 self._scan_slots(i, xi, x, s, s + 1, cc, cc, visit, acc)
 
     @ti.func
-    def _scan_rows(self, i, x: ti.template(), visit: ti.template(), acc: ti.template(), fill: ti.template() = False):
+    def _row_span(self, xi, c, r):
+        """Row r (of ``n_rows``, the last axis fastest) of the cells around x_i's cell c:
+        whether the support sphere reaches it inside the box, and its first and last cell,
+        trimmed along x to where the sphere reaches. Rows beyond the box are skipped, its
+        edge rows reach to infinity."""
+        lo = c
+        gap2 = 0.0  # squared distance from x_i to the row, across it
+        in_box = True
+        for d in ti.static(range(1, self.dim)):
+            lo[d] += (r // 3 ** (self.dim - 1 - d)) % 3 - 1
+            h = self.cell_size[d]
+            below = ti.select(lo[d] > self.cell_lo[d], lo[d] * h - xi[d], 0.0)
+            above = ti.select(lo[d] < self.cell_hi[d], xi[d] - (lo[d] + 1) * h, 0.0)
+            gap = ti.max(below, above, 0.0)
+            gap2 += gap * gap
+            in_box = in_box and self.cell_lo[d] <= lo[d] <= self.cell_hi[d]
+        reached = in_box and gap2 < self.h2
+        half = ti.sqrt(ti.max(self.h2 - gap2, 0.0))
+        lo[0] = self._clamp_x(ti.floor((xi[0] - half) / self.cell_size[0], ti.i32))
+        hi = lo
+        hi[0] = self._clamp_x(ti.floor((xi[0] + half) / self.cell_size[0], ti.i32))
+        return reached, lo, hi
+
+    @ti.func
+    def _scan_rows(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
         """With the linear hash, the cells of a row along x have consecutive slots: one
-        range of the sorted ids covers them (unless the row wraps the table). Each row is
-        trimmed along x to where the support sphere reaches it; rows beyond the box are
-        skipped, its edge rows reach to infinity. ``fill``: fill i's list (``_fill_slots``)."""
+        range of the sorted ids covers them (unless the row wraps the table)."""
         xi = x[i]
         c = self.cell_of(xi)
-        for offset in ti.grouped(ti.ndrange(*((-1, 2),) * (self.dim - 1))):
-            lo = c
-            gap2 = 0.0  # squared distance from x_i to the row, across it
-            in_box = True
-            for d in ti.static(range(1, self.dim)):
-                lo[d] += offset[d - 1]
-                h = self.cell_size[d]
-                below = ti.select(lo[d] > self.cell_lo[d], lo[d] * h - xi[d], 0.0)
-                above = ti.select(lo[d] < self.cell_hi[d], xi[d] - (lo[d] + 1) * h, 0.0)
-                gap = ti.max(below, above, 0.0)
-                gap2 += gap * gap
-                in_box = in_box and self.cell_lo[d] <= lo[d] <= self.cell_hi[d]
-            if in_box and gap2 < self.h2:
-                half = ti.sqrt(self.h2 - gap2)
-                lo[0] = self._clamp_x(ti.floor((xi[0] - half) / self.cell_size[0], ti.i32))
-                hi = lo
-                hi[0] = self._clamp_x(ti.floor((xi[0] + half) / self.cell_size[0], ti.i32))
+        for r in range(self.n_rows):  # not unrolled: visit is inlined once
+            reached, lo, hi = self._row_span(xi, c, r)
+            if reached:
                 n_cells = hi[0] - lo[0] + 1
                 s = self.hash(lo)
-                if ti.static(fill):
-                    self._fill_slots(i, xi, s, s + n_cells, acc)
-                elif s + n_cells <= self.table_size:
+                if s + n_cells <= self.table_size:
                     self._scan_slots(i, xi, x, s, s + n_cells, lo, hi, visit, acc)
                 else:
                     for k in range(n_cells):
