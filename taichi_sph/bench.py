@@ -133,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perf", action="store_true", help="throughput: the dam breaks of issue 7 beside SPlisHSPlasH")
     p.add_argument("--steps", type=int, default=200, help="--perf: timed steps per case (after 20 warm-up steps)")
     p.add_argument("--sim-time", type=float, metavar="S", help="--perf: time each case's first S simulated s whole")
-    p.add_argument("--cases", metavar="CASES", help="--perf: comma-separated subset of 2d_5k,2d_20k,3d_21k,3d_101k")
+    p.add_argument(
+        "--cases", metavar="CASES", help="--perf: comma-separated subset of 2d_5k,2d_20k,3d_21k,3d_101k,3d_200k"
+    )
     return p
 
 

@@ -1,6 +1,6 @@
 """Throughput of the solvers: ``python -m taichi_sph bench --perf``.
 
-For each case (the dam breaks of issue 7 at 2D 5k/20k and 3D 21k/101k fluid particles)
+For each case (the dam breaks of issue 7 at 2D 5k/20k and 3D 21k/101k/200k fluid particles)
 and solver: compile and warm up, then time a fixed number of steps, split by pass
 (grid rebuild, density, non-pressure forces, pressure solve, integrate/health); report
 particle-steps/s (PCISPH counting a whole step with all its iterations), wall seconds
@@ -26,6 +26,7 @@ CASES = {  # name: (scene, particle radius in m)
     "2d_20k": ("dam_break_2d", 0.0025),
     "3d_21k": ("dam_break", 0.011),
     "3d_101k": ("dam_break", 0.00665),
+    "3d_200k": ("dam_break", 0.0053),  # 207,646: the top of the issue's 5k-200k scaling range (no peer numbers)
 }
 QUICK_CASES = ("2d_5k", "3d_21k")
 PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisHSPlasH 2.19
@@ -249,7 +250,8 @@ def format_row(r: dict) -> str:
 
 
 def scaling_chart(rows: list[dict], path) -> None:
-    """Time per step against particle count, log-log, with a slope-1 guide."""
+    """Time per step against particle count, log-log, with a slope-1 guide; each
+    solver and dimension labelled with its fitted slope."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -263,7 +265,10 @@ def scaling_chart(rows: list[dict], path) -> None:
             )
             if pts:
                 n, ms = np.array(pts).T
-                ax.loglog(n, ms, marker=marker, label=f"{solver.upper()} {dim}D")
+                label = f"{solver.upper()} {dim}D"
+                if len(pts) > 1:  # the least-squares slope of log time against log count
+                    label += f" (slope {np.polyfit(np.log(n), np.log(ms), 1)[0]:.2f})"
+                ax.loglog(n, ms, marker=marker, label=label)
     ok = [r for r in rows if r["status"] == "ok"]
     all_n = np.array([r["fluid_particles"] for r in ok], float)
     if len(all_n):
