@@ -382,9 +382,9 @@ class HashGrid:
     @ti.func
     def _row_span(self, xi, c, r):
         """Row r (of ``n_rows``, the last axis fastest) of the cells around x_i's cell c:
-        whether the support sphere reaches it inside the box, and its first and last cell,
-        trimmed along x to where the sphere reaches. Rows beyond the box are skipped, its
-        edge rows reach to infinity."""
+        whether the support sphere reaches it (a row beyond the box is never reached; the
+        box's edge rows reach to infinity), and its first and last cell, trimmed along x
+        to where the sphere reaches."""
         lo = c
         gap2 = 0.0  # squared distance from x_i to the row, across it
         in_box = True
