@@ -5,7 +5,8 @@ and solver: compile and warm up, then time a fixed number of steps, split by pas
 (grid rebuild, density, non-pressure forces, pressure solve, integrate/health); report
 particle-steps/s (PCISPH counting a whole step with all its iterations), wall seconds
 per simulated second, and the bytes per particle of every Taichi field. The peer's
-numbers (SPlisHSPlasH 2.19 on a 2-core machine, issue 7) are printed beside ours.
+numbers are printed beside ours twice: as issue 7 gives them (SPlisHSPlasH 2.19 on a 2-core
+machine) and as we measured the same peer on this one (``PEER_HERE``).
 
 With ``--sim-time S`` each case instead runs its first S simulated seconds whole, as the
 peer's numbers were taken (1 s): the per-step cost grows as the column spreads and
@@ -40,6 +41,25 @@ PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisH
     ("3d_21k", "dfsph"): (16.1, 0.90e6),
     ("3d_101k", "wcsph"): (773.0, 1.07e6),
     ("3d_101k", "pcisph"): (257.0, 0.52e6),
+}
+# The same peer timed on this machine (docs/peer/TIMING.md), in turn with our runs so that
+# both see the same drift of the VM: OpenMP on both cores with its threads spinning (its
+# faster setting here), each case's whole first second (3D 101k WCSPH: the first 0.25 s),
+# its defaults but the dt caps below; the fastest of its timings: (wall s per simulated s,
+# particle-steps/s). Per step it is 1.2-1.7x slower here than the issue's numbers give
+# (DFSPH at 2D 5k: 2.0x), and its PCISPH and DFSPH take 1.8-2.2x the issue's steps per
+# simulated second (with its default CFL factor, 0.5).
+PEER_HERE = {
+    ("2d_5k", "wcsph"): (27.2, 2.24e6),
+    ("2d_5k", "pcisph"): (15.7, 0.97e6),
+    ("2d_5k", "dfsph"): (14.5, 0.88e6),
+    ("2d_20k", "wcsph"): (248.7, 1.96e6),
+    ("2d_20k", "pcisph"): (181.8, 0.71e6),
+    ("3d_21k", "wcsph"): (156.2, 0.77e6),
+    ("3d_21k", "pcisph"): (102.4, 0.36e6),
+    ("3d_21k", "dfsph"): (45.6, 0.64e6),
+    ("3d_101k", "wcsph"): (1489.6, 0.63e6),  # the first 0.25 s
+    ("3d_101k", "pcisph"): (915.1, 0.30e6),
 }
 # SPlisHSPlasH 2.19.0 (pysplishsplash) on this 2-core machine over 1 s of the same dam
 # breaks (its Akinci walls are one sheet; WCSPH's dt capped at our acoustic bound, the
@@ -218,17 +238,29 @@ def run_perf(
                 log(f"{case:8s} {solver:6s} diverged: {exc}")
                 rows.append(row)
                 continue
-            peer = PEER.get((case, solver))
-            if peer:
-                row["peer_wall_s_per_sim_s"], row["peer_particle_steps_per_s"] = peer
-                row["speedup_particle_steps"] = row["particle_steps_per_s"] / peer[1]
-                row["speedup_wall_per_sim_s"] = peer[0] / row["wall_s_per_sim_s"]
+            add_peer_columns(row)
             if (case, solver) in PEER_ERROR:
                 err = PEER_ERROR[(case, solver)]
                 row["peer_density_error_avg_pct"], row["peer_density_error_step_max_pct"], row["peer_dt_mean"] = err
             rows.append(row)
             log(format_row(row))
     return rows
+
+
+def add_peer_columns(row: dict) -> None:
+    """The peer's speed beside ours: as the issue gives it (``peer_*``) and as measured
+    here (``peer_here_*``), with the ratios; a PCISPH row also gets the peer's DFSPH
+    wall time per simulated second (``peer_dfsph_*``, ``peer_here_dfsph_*``)."""
+    case, solver = row["case"], row["solver"]
+    for prefix, table in (("peer", PEER), ("peer_here", PEER_HERE)):
+        ratio = "speedup" + prefix[len("peer") :]
+        if (case, solver) in table:
+            wall, particle_steps = table[(case, solver)]
+            row[f"{prefix}_wall_s_per_sim_s"], row[f"{prefix}_particle_steps_per_s"] = wall, particle_steps
+            row[f"{ratio}_particle_steps"] = row["particle_steps_per_s"] / particle_steps
+            row[f"{ratio}_wall_per_sim_s"] = wall / row["wall_s_per_sim_s"]
+        if solver == "pcisph" and (case, "dfsph") in table:
+            row[f"{prefix}_dfsph_wall_s_per_sim_s"] = table[(case, "dfsph")][0]
 
 
 def format_row(r: dict) -> str:
@@ -238,11 +270,15 @@ def format_row(r: dict) -> str:
     elif "density_error_step_max_pct" in r:
         phases = f" step-max err={r['density_error_step_max_pct']:.2f}%"
     peer = ""
-    if "peer_particle_steps_per_s" in r:
-        peer = (
-            f" | peer {r['peer_particle_steps_per_s'] / 1e6:.2f} M, {r['peer_wall_s_per_sim_s']:.1f} s/s"
-            f" -> x{r['speedup_particle_steps']:.2f} particle-steps, x{r['speedup_wall_per_sim_s']:.2f} wall"
-        )
+    for prefix, label in (("peer", "issue's peer"), ("peer_here", "peer here")):
+        ratio = "speedup" + prefix[len("peer") :]
+        if f"{prefix}_particle_steps_per_s" in r:
+            peer += (
+                f" | {label} {r[f'{prefix}_particle_steps_per_s'] / 1e6:.2f} M, {r[f'{prefix}_wall_s_per_sim_s']:.1f} s/s"
+                f" -> x{r[f'{ratio}_particle_steps']:.2f} particle-steps, x{r[f'{ratio}_wall_per_sim_s']:.2f} wall"
+            )
+        if f"{prefix}_dfsph_wall_s_per_sim_s" in r:
+            peer += f", its DFSPH {r[f'{prefix}_dfsph_wall_s_per_sim_s']:.1f} s/s"
     if "peer_density_error_avg_pct" in r:
         peer += f", peer err={r['peer_density_error_avg_pct']:.3f}%/{r['peer_density_error_step_max_pct']:.2f}%"
     its = f" it={r['pcisph_iterations_avg']:.1f}" if r["pcisph_iterations_avg"] else ""

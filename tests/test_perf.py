@@ -40,3 +40,21 @@ def test_whole_run_row_counts_every_step(scene):
     assert row["density_error_step_max_pct"] >= row["density_error_avg_pct"] >= 0
     assert row["pcisph_nonconverged_steps"] == 0
     perf.format_row({"case": "still", **row})
+    as_case = {**row, "case": "2d_5k"}  # printed beside both peers' numbers
+    perf.add_peer_columns(as_case)
+    assert "issue's peer" in perf.format_row(as_case) and "peer here" in perf.format_row(as_case)
+
+
+def test_peer_columns_give_both_ratios():
+    """A row gets the issue's peer numbers and the peer measured here, each with its
+    ratios; a PCISPH row also gets the peer's DFSPH (its best solver) wall time."""
+    row = {"case": "2d_5k", "solver": "pcisph", "particle_steps_per_s": 2.0e6, "wall_s_per_sim_s": 5.0}
+    perf.add_peer_columns(row)
+    for prefix, ratio, table in (("peer", "speedup", perf.PEER), ("peer_here", "speedup_here", perf.PEER_HERE)):
+        wall, particle_steps = table[("2d_5k", "pcisph")]
+        assert row[f"{ratio}_particle_steps"] == pytest.approx(2.0e6 / particle_steps)
+        assert row[f"{ratio}_wall_per_sim_s"] == pytest.approx(wall / 5.0)
+        assert row[f"{prefix}_dfsph_wall_s_per_sim_s"] == table[("2d_5k", "dfsph")][0]
+    wcsph = {"case": "2d_5k", "solver": "wcsph", "particle_steps_per_s": 2.0e6, "wall_s_per_sim_s": 5.0}
+    perf.add_peer_columns(wcsph)
+    assert "peer_here_particle_steps_per_s" in wcsph and "peer_dfsph_wall_s_per_sim_s" not in wcsph

@@ -1,6 +1,7 @@
 """Run one SPlisHSPlasH 2.19 dam-break case from Python and record per-step density error.
 
-usage: run_case.py LABEL DIM R METHOD T_END [CFL_MAX]
+usage: [EXTRA='{"cflFactor": 1.0}'] run_case.py LABEL DIM R METHOD T_END [CFL_MAX [CFL_MIN]]
+EXTRA: more Configuration keys of the scene, as JSON.
 Per step (callback after each TimeStep::step()):
   rho = model density field (computed by the solver at the START of that step, i.e. of the
         state after the previous step; WCSPH stores max(rho, rho0), others the raw value)
@@ -16,9 +17,10 @@ from make_scenes import scene
 label, dim, r, method, T = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
 cfl_max = float(sys.argv[6]) if len(sys.argv) > 6 and sys.argv[6] != "-" else None
 cfl_min = float(sys.argv[7]) if len(sys.argv) > 7 else (1e-6 if cfl_max is not None and cfl_max < 1e-4 else None)
+extra = json.loads(os.environ.get("EXTRA", "{}"))
 os.makedirs("/tmp/peer/scenes", exist_ok=True); os.makedirs("/tmp/peer/results", exist_ok=True)
 sfile = f"/tmp/peer/scenes/{label}.json"
-scene(dim, r, method, sfile, cfl_max=cfl_max, cfl_min=cfl_min)
+scene(dim, r, method, sfile, cfl_max=cfl_max, cfl_min=cfl_min, extra_cfg=extra)
 
 base = sph.Exec.SimulatorBase()
 base.init(useGui=False, sceneFile=sfile, useCache=False, outputDir=f"/tmp/peer/out/{label}", initialPause=False)
