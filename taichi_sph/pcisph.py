@@ -8,9 +8,10 @@ on a prototype particle with a filled lattice neighbourhood and scales as 1/dt^2
 The report's fixed 3 iterations is min_iterations = max_iterations = 3.
 
 A step whose loop ends above the tolerance at ``max_iterations`` is redone with the
-fluid's pressure reset to 0 and half its dt, up to ``step_retries`` times (adaptive dt only, and only where the
-tolerance is a goal: min_iterations < max_iterations); nothing moved before the
-integration, so nothing else is undone. A step still above it is kept and counted.
+fluid's pressure reset to 0 and half its dt, up to ``step_retries`` times (adaptive dt
+only, and only where the tolerance is a goal: min_iterations < max_iterations); nothing
+moved before the integration, so nothing else is undone. A step still above it is kept
+and counted.
 
 ``warm_start`` (not in the paper): a step starts from that fraction of the last step's
 pressure instead of 0, as IISPH starts from 0.5 p(t - dt) (Ihmsen et al. 2014).

@@ -75,6 +75,8 @@ PEER_ERROR = {
     ("3d_21k", "pcisph"): (0.050, 0.59, 6.3e-4),
     ("3d_21k", "dfsph"): (0.011, 0.42, 7.4e-4),
 }
+# the peer's numbers beside ours: (row key prefix, ratio key prefix, printed label, table)
+PEER_SOURCES = (("peer", "speedup", "issue's peer", PEER), ("peer_here", "speedup_here", "peer here", PEER_HERE))
 PASS_REPEATS = 20
 
 
@@ -185,8 +187,8 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
         sim.step()
     row = _row(sim, steps, time.perf_counter() - start, sim.t - t_sim0, setup_s, sv.rebuilds - rebuilds0)
     row["ms_per_step_by_phase"] = {k: 1000.0 * v / steps for k, v in sv.phase_times.items()}
-    row["density_error_avg_pct"] = 100.0 * (sim.metrics.err_avg_sum - err0) / steps
-    row["pcisph_iterations_avg"] = (sim.metrics.iterations_sum - iters0) / steps if solver == "pcisph" else None
+    row["density_error_avg_pct"] = 100.0 * (m.err_avg_sum - err0) / steps
+    row["pcisph_iterations_avg"] = (m.iterations_sum - iters0) / steps if solver == "pcisph" else None
     row["pcisph_nonconverged_steps"] = m.nonconverged - nonconv0 if solver == "pcisph" else None
     row["pcisph_retries"] = m.retries - retries0 if solver == "pcisph" else None
     row["ms_per_pass_alone"] = pass_times(sim)
@@ -252,8 +254,7 @@ def add_peer_columns(row: dict) -> None:
     here (``peer_here_*``), with the ratios; a PCISPH row also gets the peer's DFSPH
     wall time per simulated second (``peer_dfsph_*``, ``peer_here_dfsph_*``)."""
     case, solver = row["case"], row["solver"]
-    for prefix, table in (("peer", PEER), ("peer_here", PEER_HERE)):
-        ratio = "speedup" + prefix[len("peer") :]
+    for prefix, ratio, _, table in PEER_SOURCES:
         if (case, solver) in table:
             wall, particle_steps = table[(case, solver)]
             row[f"{prefix}_wall_s_per_sim_s"], row[f"{prefix}_particle_steps_per_s"] = wall, particle_steps
@@ -270,8 +271,7 @@ def format_row(r: dict) -> str:
     elif "density_error_step_max_pct" in r:
         phases = f" step-max err={r['density_error_step_max_pct']:.2f}%"
     peer = ""
-    for prefix, label in (("peer", "issue's peer"), ("peer_here", "peer here")):
-        ratio = "speedup" + prefix[len("peer") :]
+    for prefix, ratio, label, _ in PEER_SOURCES:
         if f"{prefix}_particle_steps_per_s" in r:
             peer += (
                 f" | {label} {r[f'{prefix}_particle_steps_per_s'] / 1e6:.2f} M, {r[f'{prefix}_wall_s_per_sim_s']:.1f} s/s"
