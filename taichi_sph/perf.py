@@ -75,6 +75,19 @@ PEER_ERROR = {
     ("3d_21k", "pcisph"): (0.050, 0.59, 6.3e-4),
     ("3d_21k", "dfsph"): (0.011, 0.42, 7.4e-4),
 }
+# Its surge front over the first 0.55 s of the same runs, untimed (run_case.py with
+# FRONT_DT=0.005, front_error as in the validation bench: T = 0.8-3.0 against Martin & Moyce):
+# relative RMS in %, unshifted and with the gate's shift. Every peer run starts with 12-14 %
+# compression at its wall sheet; its WCSPH (2D, 3D) and DFSPH (3D) columns burst outwards in
+# the first steps (v_max 3.5-7 m/s at t = 1 ms), which is what their front errors show.
+PEER_FRONT = {
+    ("2d_5k", "wcsph"): (64.4, 50.8),
+    ("2d_5k", "pcisph"): (13.9, 4.1),
+    ("2d_5k", "dfsph"): (18.1, 8.2),
+    ("3d_21k", "wcsph"): (78.2, 65.3),
+    ("3d_21k", "pcisph"): (17.0, 8.6),
+    ("3d_21k", "dfsph"): (85.5, 72.9),
+}
 # the peer's numbers beside ours: (row key prefix, ratio key prefix, printed label, table)
 PEER_SOURCES = (("peer", "speedup", "issue's peer", PEER), ("peer_here", "speedup_here", "peer here", PEER_HERE))
 PASS_REPEATS = 20
@@ -203,13 +216,22 @@ def measure_run(scene, solver: str, sim_time: float) -> dict:
     t0 = time.perf_counter()
     sim = Simulation(scene, solver=solver)
     sv = sim.solver
+    sim.record_front()
     sim.step()
     setup_s, t_first, steps0, rebuilds0 = time.perf_counter() - t0, sim.t, sim.metrics.steps, sv.rebuilds
+    frame_dt, next_frame, front_s = scene.time.frame_dt, scene.time.frame_dt, 0.0
     start = time.perf_counter()
     while sim.t < sim_time - 1e-12:
         sim.step()
+        if sim.t >= next_frame - 1e-12:  # the front, as the validation bench samples it; not timed
+            lap = time.perf_counter()
+            sim.record_front()
+            next_frame += frame_dt
+            front_s += time.perf_counter() - lap
     m = sim.metrics
-    row = _row(sim, m.steps - steps0, time.perf_counter() - start, sim.t - t_first, setup_s, sv.rebuilds - rebuilds0)
+    wall = time.perf_counter() - start - front_s
+    row = _row(sim, m.steps - steps0, wall, sim.t - t_first, setup_s, sv.rebuilds - rebuilds0)
+    add_front_error(row, sim)
     row["sim_time_s"] = sim.t
     row["density_error_avg_pct"] = 100.0 * m.err_avg_sum / m.steps
     row["density_error_step_max_pct"] = 100.0 * m.err_max_sum / m.steps
@@ -217,6 +239,21 @@ def measure_run(scene, solver: str, sim_time: float) -> dict:
     row["pcisph_nonconverged_steps"] = m.nonconverged if solver == "pcisph" else None
     row["pcisph_retries"] = m.retries if solver == "pcisph" else None
     return row
+
+
+def add_front_error(row: dict, sim) -> None:
+    """The surge front against Martin & Moyce (1952) as the validation bench measures it
+    (``front_rms_pct``, ``front_rms_shifted_pct``: relative RMS over T = 0.8-3.0, i.e.
+    t < 0.48 s here), where the run reached the window's end."""
+    from .bench_runs import WINDOW_T, add_front, dam_geometry
+    from .validation import load_reference
+
+    a, g = dam_geometry(sim.scene)
+    if sim.t * math.sqrt(2.0 * g / a) < WINDOW_T[1]:
+        return
+    errors = {"status": "ok"}
+    add_front(errors, sim, {"": load_reference()})
+    row.update({k: v for k, v in errors.items() if k.startswith("front_rms")})
 
 
 def run_perf(
@@ -244,6 +281,7 @@ def run_perf(
             if (case, solver) in PEER_ERROR:
                 err = PEER_ERROR[(case, solver)]
                 row["peer_density_error_avg_pct"], row["peer_density_error_step_max_pct"], row["peer_dt_mean"] = err
+            add_peer_front(row)
             rows.append(row)
             log(format_row(row))
     return rows
@@ -264,12 +302,23 @@ def add_peer_columns(row: dict) -> None:
             row[f"{prefix}_dfsph_wall_s_per_sim_s"] = table[(case, "dfsph")][0]
 
 
+def add_peer_front(row: dict) -> None:
+    """The peer's front error beside ours (``peer_front_rms_pct`` and its shifted twin);
+    a PCISPH row also gets the peer's DFSPH front (``peer_dfsph_front_rms_pct``, ...)."""
+    case, solver = row["case"], row["solver"]
+    for peer_solver, prefix in ((solver, "peer_front"), ("dfsph", "peer_dfsph_front")):
+        if (case, peer_solver) in PEER_FRONT and (peer_solver == solver or solver == "pcisph"):
+            row[f"{prefix}_rms_pct"], row[f"{prefix}_rms_shifted_pct"] = PEER_FRONT[(case, peer_solver)]
+
+
 def format_row(r: dict) -> str:
     phases = ""
     if "ms_per_pass_alone" in r:
         phases = " [ms alone: " + " ".join(f"{k.split()[0]}={v:.2f}" for k, v in r["ms_per_pass_alone"].items()) + "]"
     elif "density_error_step_max_pct" in r:
         phases = f" step-max err={r['density_error_step_max_pct']:.2f}%"
+    if "front_rms_pct" in r:
+        phases += f" front rms={r['front_rms_pct']:.1f}% ({r['front_rms_shifted_pct']:.1f}% shifted)"
     peer = ""
     for prefix, ratio, label, _ in PEER_SOURCES:
         if f"{prefix}_particle_steps_per_s" in r:
@@ -281,6 +330,9 @@ def format_row(r: dict) -> str:
             peer += f", its DFSPH {r[f'{prefix}_dfsph_wall_s_per_sim_s']:.1f} s/s"
     if "peer_density_error_avg_pct" in r:
         peer += f", peer err={r['peer_density_error_avg_pct']:.3f}%/{r['peer_density_error_step_max_pct']:.2f}%"
+    for prefix, label in (("peer_front", "peer front"), ("peer_dfsph_front", "its DFSPH front")):
+        if f"{prefix}_rms_pct" in r:
+            peer += f", {label} {r[f'{prefix}_rms_pct']:.1f}% ({r[f'{prefix}_rms_shifted_pct']:.1f}%)"
     its = f" it={r['pcisph_iterations_avg']:.1f}" if r["pcisph_iterations_avg"] else ""
     return (
         f"{r['case']:8s} {r['solver']:6s} N={r['fluid_particles']:7d}+{r['boundary_particles']:6d} "

@@ -58,3 +58,41 @@ def test_peer_columns_give_both_ratios():
     wcsph = {"case": "2d_5k", "solver": "wcsph", "particle_steps_per_s": 2.0e6, "wall_s_per_sim_s": 5.0}
     perf.add_peer_columns(wcsph)
     assert "peer_here_particle_steps_per_s" in wcsph and "peer_dfsph_wall_s_per_sim_s" not in wcsph
+
+
+def test_front_error_where_the_run_covers_the_window():
+    """A whole run long enough gets the validation bench's front error; one that stops
+    before the window's end gets none. The front here is the reference itself: 0 %."""
+    import math
+    from types import SimpleNamespace
+
+    from taichi_sph.validation import load_reference
+
+    scene = load_scene("dam_break_2d")
+    a, g = 0.5, 9.81
+    ref = load_reference()
+    to_t = 1.0 / math.sqrt(2.0 * g / a)
+    front = [[T * to_t, Z * a] for T, Z in ref]
+    sim = SimpleNamespace(scene=scene, t=front[-1][0], metrics=SimpleNamespace(front=front))
+    row = {}
+    perf.add_front_error(row, sim)
+    assert row["front_rms_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert row["front_rms_shifted_pct"] > 1.0  # the shifted comparison moves the reference
+    short = SimpleNamespace(scene=scene, t=0.3, metrics=SimpleNamespace(front=front))
+    row = {}
+    perf.add_front_error(row, sim=short)
+    assert row == {}
+
+
+def test_peer_front_beside_ours():
+    """The peer's front error of the same solver; a PCISPH row also its DFSPH's."""
+    pcisph = {"case": "3d_21k", "solver": "pcisph"}
+    perf.add_peer_front(pcisph)
+    assert (pcisph["peer_front_rms_pct"], pcisph["peer_front_rms_shifted_pct"]) == perf.PEER_FRONT[("3d_21k", "pcisph")]
+    assert pcisph["peer_dfsph_front_rms_pct"] == perf.PEER_FRONT[("3d_21k", "dfsph")][0]
+    wcsph = {"case": "3d_21k", "solver": "wcsph"}
+    perf.add_peer_front(wcsph)
+    assert "peer_front_rms_pct" in wcsph and "peer_dfsph_front_rms_pct" not in wcsph
+    none = {"case": "2d_20k", "solver": "pcisph"}
+    perf.add_peer_front(none)
+    assert none == {"case": "2d_20k", "solver": "pcisph"}

@@ -1,7 +1,10 @@
 """Run one SPlisHSPlasH 2.19 dam-break case from Python and record per-step density error.
 
-usage: [EXTRA='{"cflFactor": 1.0}'] run_case.py LABEL DIM R METHOD T_END [CFL_MAX [CFL_MIN]]
+usage: [EXTRA='{"cflFactor": 1.0}'] [FRONT_DT=0.005] run_case.py LABEL DIM R METHOD T_END [CFL_MAX [CFL_MIN]]
 EXTRA: more Configuration keys of the scene, as JSON.
+FRONT_DT: also record the surge front every FRONT_DT s (a run for accuracy, not for timing):
+  taichi_sph's definition, the largest x of fluid particles with >= 3 fluid neighbours
+  within the support radius, measured from the inner face of the wall behind the column.
 Per step (callback after each TimeStep::step()):
   rho = model density field (computed by the solver at the START of that step, i.e. of the
         state after the previous step; WCSPH stores max(rho, rho0), others the raw value)
@@ -18,6 +21,7 @@ label, dim, r, method, T = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), in
 cfl_max = float(sys.argv[6]) if len(sys.argv) > 6 and sys.argv[6] != "-" else None
 cfl_min = float(sys.argv[7]) if len(sys.argv) > 7 else (1e-6 if cfl_max is not None and cfl_max < 1e-4 else None)
 extra = json.loads(os.environ.get("EXTRA", "{}"))
+front_dt = float(os.environ.get("FRONT_DT", "0"))
 os.makedirs("/tmp/peer/scenes", exist_ok=True); os.makedirs("/tmp/peer/results", exist_ok=True)
 sfile = f"/tmp/peer/scenes/{label}.json"
 scene(dim, r, method, sfile, cfl_max=cfl_max, cfl_min=cfl_min, extra_cfg=extra)
@@ -59,8 +63,17 @@ settings = {
 }
 print(json.dumps(settings, default=str), flush=True)
 
-rec = {"t": [], "dt": [], "mean": [], "max": [], "iters": [], "vmax": []}
-state = {"t_prev": 0.0, "cb_time": 0.0, "diverged": None, "last_print": time.time()}
+rec = {"t": [], "dt": [], "mean": [], "max": [], "iters": [], "vmax": [], "front_t": [], "front_x": []}
+state = {"t_prev": 0.0, "cb_time": 0.0, "diverged": None, "last_print": time.time(), "next_front": 0.0}
+support2 = sim.getSupportRadius() ** 2
+
+
+def front_position(X):
+    """Largest x of a fluid particle with >= 3 fluid neighbours (r < support, self excluded)."""
+    for i in np.argsort(-X[:, 0]):
+        if (((X - X[i]) ** 2).sum(1) < support2).sum() - 1 >= 3:
+            return float(X[i, 0])
+    return float("nan")
 tank = np.array([2.0, 1.2, 0.5])[:dim]
 
 def cb():
@@ -85,6 +98,10 @@ def cb():
         if state["diverged"]:
             print("DIVERGED:", state["diverged"], flush=True)
             base.setValueFloat(base.STOP_AT, t * 0.999)  # stop loop at next check
+    if front_dt and t >= state["next_front"] - 1e-9:
+        X = np.asarray(fm.getFieldBuffer("position")).reshape(-1, 3)[:n, :dim].astype(np.float64)
+        rec["front_t"].append(t); rec["front_x"].append(front_position(X))
+        state["next_front"] += front_dt
     if time.time() - state["last_print"] > 30:
         state["last_print"] = time.time()
         print(f"  t={t:.4f} steps={len(rec['t'])} dt={rec['dt'][-1]:.2e} mean={comp.mean()*100:.3f}% max={comp.max()*100:.2f}% it={it} vmax={vmax:.2f}", flush=True)
