@@ -281,7 +281,8 @@ def run_perf(
             if (case, solver) in PEER_ERROR:
                 err = PEER_ERROR[(case, solver)]
                 row["peer_density_error_avg_pct"], row["peer_density_error_step_max_pct"], row["peer_dt_mean"] = err
-            add_peer_front(row)
+            if "front_rms_pct" in row:  # (a whole run that reached the window's end)
+                add_peer_front(row)
             rows.append(row)
             log(format_row(row))
     return rows
