@@ -75,18 +75,19 @@ PEER_ERROR = {
     ("3d_21k", "pcisph"): (0.050, 0.59, 6.3e-4),
     ("3d_21k", "dfsph"): (0.011, 0.42, 7.4e-4),
 }
-# Its surge front over the first 0.55 s of the same runs, untimed (run_case.py with
+# Its surge front over the first 0.55 s of the same scenes, untimed (run_case.py with
 # FRONT_DT=0.005, front_error as in the validation bench: T = 0.8-3.0 against Martin & Moyce):
-# relative RMS in %, unshifted and with the gate's shift. Every peer run starts with 12-14 %
-# compression at its wall sheet; its WCSPH (2D, 3D) and DFSPH (3D) columns burst outwards in
-# the first steps (v_max 3.5-7 m/s at t = 1 ms), which is what their front errors show.
+# relative RMS in %, unshifted and with the gate's shift. Its wall sheet 3r from the first
+# fluid row, so that its fluid starts at rest as ours does; at SPlisHSPlasH's usual 2r the
+# fluid starts 12-14 % compressed at the walls and its WCSPH and 3D DFSPH columns burst
+# (fronts 64-85 %: docs/peer/TIMING.md). Its speed is the same either way.
 PEER_FRONT = {
-    ("2d_5k", "wcsph"): (64.4, 50.8),
-    ("2d_5k", "pcisph"): (13.9, 4.1),
-    ("2d_5k", "dfsph"): (18.1, 8.2),
-    ("3d_21k", "wcsph"): (78.2, 65.3),
-    ("3d_21k", "pcisph"): (17.0, 8.6),
-    ("3d_21k", "dfsph"): (85.5, 72.9),
+    ("2d_5k", "wcsph"): (13.3, 3.6),
+    ("2d_5k", "pcisph"): (13.2, 3.2),
+    ("2d_5k", "dfsph"): (13.2, 3.4),
+    ("3d_21k", "wcsph"): (8.4, 4.0),
+    ("3d_21k", "pcisph"): (6.7, 3.9),
+    ("3d_21k", "dfsph"): (7.7, 3.2),
 }
 # the peer's numbers beside ours: (row key prefix, ratio key prefix, printed label, table)
 PEER_SOURCES = (("peer", "speedup", "issue's peer", PEER), ("peer_here", "speedup_here", "peer here", PEER_HERE))

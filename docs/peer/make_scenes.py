@@ -1,18 +1,22 @@
 """Write a SPlisHSPlasH 2.19 dam-break scene matching taichi_sph's dam_break(_2d) geometry.
 
 Fluid particles sit on the lattice r + k*2r inside the column [0,0.5]x[0,1.0](x[0,0.5]),
-k < floor(L/2r) (same count as taichi_sph: 5,000 / 20,000 / 21,780).  SPlisHSPlasH's Akinci
-walls are a single sampled sheet on the tank mesh; the mesh is grown by r on every side, so the
-first fluid row sits one diameter (2r) from the wall sheet -- SPlisHSPlasH's own convention
-(a FluidBlock starting at a wall face leaves a 2r gap) -- and the fluid can reach x = r, as in
-taichi_sph where wall-adjacent particles sit at r from the tank face.
+k < floor(L/2r) (same count as taichi_sph: 5,000 / 20,000 / 21,780), where taichi_sph puts
+them.  SPlisHSPlasH's Akinci walls are a single sampled sheet on the tank mesh, grown so
+that the sheet lies ``sheet_gap`` (in r) from the first fluid row on every side.
+
+sheet_gap = 2 is SPlisHSPlasH's own convention (a FluidBlock starting at a wall face leaves a
+2r gap) and was used for the first timings; the fluid then starts 12-14 % compressed at the
+walls, and its WCSPH and 3D DFSPH burst at t = 0.  sheet_gap = 3 (the default, env
+SHEET_GAP) starts it at rest (0-0.09 %), as taichi_sph starts.
 """
 import json, math, sys
 
 BOX = "/tmp/peer/venv/bin/data/models/UnitBox.obj"   # unit cube [-0.5,0.5]^3 shipped with the wheel
 
-def scene(dim, r, method, out, cfl_max=None, cfl_min=None, extra_cfg=None):
+def scene(dim, r, method, out, cfl_max=None, cfl_min=None, extra_cfg=None, sheet_gap=3.0):
     d = 2 * r
+    grow = (sheet_gap - 1.0) * r  # the mesh's faces beyond the tank's, on every side
     cfg = {
         "particleRadius": r,
         "simulationMethod": method,
@@ -37,11 +41,11 @@ def scene(dim, r, method, out, cfl_max=None, cfl_min=None, extra_cfg=None):
     start = [-r] * dim
     end = [-r + (k + 1) * d for k in n]
     if dim == 2:
-        scale = [tank[0] + 2 * r, tank[1] + 2 * r, 1.0]
+        scale = [tank[0] + 2 * grow, tank[1] + 2 * grow, 1.0]
         trans = [tank[0] / 2, tank[1] / 2, 0.0]
         start.append(-0.5); end.append(0.5)
     else:
-        scale = [t + 2 * r for t in tank]
+        scale = [t + 2 * grow for t in tank]
         trans = [t / 2 for t in tank]
     sc = {
         "Configuration": cfg,
