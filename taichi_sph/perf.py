@@ -48,7 +48,8 @@ PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisH
 # its defaults but the dt caps below; the fastest of its timings: (wall s per simulated s,
 # particle-steps/s). Per step it is 1.2-1.7x slower here than the numbers give
 # (DFSPH at 2D 5k: 2.0x), and its PCISPH and DFSPH take 1.8-2.2x the steps per
-# simulated second (with its default CFL factor, 0.5).
+# simulated second (with its default CFL factor, 0.5). Its wall sheet 2r from the first
+# fluid row (SHEET_GAP=2; re-timed at 3r, its fluid at rest: no faster beyond the drift).
 PEER_HERE = {
     ("2d_5k", "wcsph"): (27.2, 2.24e6),
     ("2d_5k", "pcisph"): (15.7, 0.97e6),
@@ -64,7 +65,8 @@ PEER_HERE = {
 # SPlisHSPlasH 2.19.0 (pysplishsplash) on this 2-core machine over 1 s of the same dam
 # breaks (its Akinci walls are one sheet; WCSPH's dt capped at our acoustic bound, the
 # others at 1 ms; scripts and notes in docs/peer/): per-step mean and max compression
-# in %, step-averaged, and its mean dt in s.
+# in %, step-averaged, and its mean dt in s. Wall sheet at 2r, as PEER_HERE (at 3r the 3D
+# DFSPH's step-max is 0.26-0.28 %, the others within 0.1 point: docs/peer/TIMING.md).
 PEER_ERROR = {
     ("2d_5k", "wcsph"): (0.091, 3.51, 8.2e-5),
     ("2d_5k", "pcisph"): (0.135, 1.12, 3.4e-4),
@@ -80,7 +82,7 @@ PEER_ERROR = {
 # relative RMS in %, unshifted and with the gate's shift. Its wall sheet 3r from the first
 # fluid row, so that its fluid starts at rest as ours does; at SPlisHSPlasH's usual 2r the
 # fluid starts 12-14 % compressed at the walls and its WCSPH and 3D DFSPH columns burst
-# (fronts 64-85 %: docs/peer/TIMING.md). Its speed is the same either way.
+# (fronts 64-85 %: docs/peer/TIMING.md). Re-timed at 3r it was no faster beyond the drift.
 PEER_FRONT = {
     ("2d_5k", "wcsph"): (13.3, 3.6),
     ("2d_5k", "pcisph"): (13.2, 3.2),

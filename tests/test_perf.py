@@ -96,3 +96,14 @@ def test_peer_front_beside_ours():
     none = {"case": "2d_20k", "solver": "pcisph"}
     perf.add_peer_front(none)
     assert none == {"case": "2d_20k", "solver": "pcisph"}
+
+
+def test_whole_dam_break_run_reports_its_front():
+    """A coarse dam break timed whole past the window's end (t = 0.48 s) reports its front
+    error, and prints it beside the peer's."""
+    coarse = load_scene("dam_break_2d", {"particles.radius": 0.025})
+    row = perf.measure_run(coarse, "wcsph", sim_time=0.5)
+    assert 0.0 < row["front_rms_pct"] < 25.0 and 0.0 < row["front_rms_shifted_pct"] < 25.0
+    as_case = {**row, "case": "2d_5k", "status": "ok"}
+    perf.add_peer_front(as_case)
+    assert "front rms=" in perf.format_row(as_case) and "peer front" in perf.format_row(as_case)

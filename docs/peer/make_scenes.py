@@ -2,8 +2,10 @@
 
 Fluid particles sit on the lattice r + k*2r inside the column [0,0.5]x[0,1.0](x[0,0.5]),
 k < floor(L/2r) (same count as taichi_sph: 5,000 / 20,000 / 21,780), where taichi_sph puts
-them.  SPlisHSPlasH's Akinci walls are a single sampled sheet on the tank mesh, grown so
-that the sheet lies ``sheet_gap`` (in r) from the first fluid row on every side.
+them.  SPlisHSPlasH's Akinci walls are a single sampled sheet on the tank mesh, grown by
+(sheet_gap - 1) r on every side, so that the sheet lies ``sheet_gap`` r from the fluid rows
+at x = r, y = r (and z = r in 3D); the 3D column's last z row (0.473 m at r = 11 mm) is
+farther from its sheet, as it is from taichi_sph's wall.
 
 sheet_gap = 2 is SPlisHSPlasH's own convention (a FluidBlock starting at a wall face leaves a
 2r gap) and was used for the first timings; the fluid then starts 12-14 % compressed at the
