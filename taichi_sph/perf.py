@@ -82,7 +82,8 @@ PEER_ERROR = {
 # relative RMS in %, unshifted and with the gate's shift. Its wall sheet 3r from the first
 # fluid row, so that its fluid starts at rest as ours does; at SPlisHSPlasH's usual 2r the
 # fluid starts 12-14 % compressed at the walls and its WCSPH and 3D DFSPH columns burst
-# (fronts 64-85 %: docs/peer/TIMING.md). Re-timed at 3r it was no faster beyond the drift.
+# (fronts 64-85 %: docs/peer/TIMING.md). Re-timed at 3r it was no faster beyond the drift;
+# at 3r its PCISPH diverges at 2D 20k (t = 0.038 s).
 PEER_FRONT = {
     ("2d_5k", "wcsph"): (13.3, 3.6),
     ("2d_5k", "pcisph"): (13.2, 3.2),

@@ -7,16 +7,17 @@ them.  SPlisHSPlasH's Akinci walls are a single sampled sheet on the tank mesh, 
 at x = r, y = r (and z = r in 3D); the 3D column's last z row (0.473 m at r = 11 mm) is
 farther from its sheet, as it is from taichi_sph's wall.
 
-sheet_gap = 2 is SPlisHSPlasH's own convention (a FluidBlock starting at a wall face leaves a
-2r gap) and was used for the first timings; the fluid then starts 12-14 % compressed at the
-walls, and its WCSPH and 3D DFSPH burst at t = 0.  sheet_gap = 3 (the default, env
-SHEET_GAP) starts it at rest (0-0.09 %), as taichi_sph starts.
+sheet_gap = 2 (the default) is SPlisHSPlasH's own convention (a FluidBlock starting at a
+wall face leaves a 2r gap), used for every timing; the fluid then starts 12-14 % compressed at
+the walls, and its WCSPH and 3D DFSPH burst at t = 0.  sheet_gap = 3 (env SHEET_GAP=3) starts
+it at rest (0-0.09 %), as taichi_sph starts, but its PCISPH at 2D 20k then diverges at
+t = 0.038 s.
 """
 import json, math, sys
 
 BOX = "/tmp/peer/venv/bin/data/models/UnitBox.obj"   # unit cube [-0.5,0.5]^3 shipped with the wheel
 
-def scene(dim, r, method, out, cfl_max=None, cfl_min=None, extra_cfg=None, sheet_gap=3.0):
+def scene(dim, r, method, out, cfl_max=None, cfl_min=None, extra_cfg=None, sheet_gap=2.0):
     d = 2 * r
     grow = (sheet_gap - 1.0) * r  # the mesh's faces beyond the tank's, on every side
     cfg = {

@@ -1,9 +1,9 @@
 """Run one SPlisHSPlasH 2.19 dam-break case from Python and record per-step density error.
 
-usage: [EXTRA='{"cflFactor": 1.0}'] [SHEET_GAP=3] [FRONT_DT=0.005] run_case.py LABEL DIM R METHOD T_END [CFL_MAX [CFL_MIN]]
+usage: [EXTRA='{"cflFactor": 1.0}'] [SHEET_GAP=2] [FRONT_DT=0.005] run_case.py LABEL DIM R METHOD T_END [CFL_MAX [CFL_MIN]]
 EXTRA: more Configuration keys of the scene, as JSON.
-SHEET_GAP: the wall sheet's distance from the first fluid row, in r (make_scenes.py; 3,
-  the default, starts the fluid at rest; 2, the first timings' placement, compressed).
+SHEET_GAP: the wall sheet's distance from the first fluid row, in r (make_scenes.py; 2,
+  the default and the timings' placement, starts the fluid compressed at the walls; 3 at rest).
 FRONT_DT: also record the surge front every FRONT_DT s (a run for accuracy, not for timing):
   taichi_sph's definition, the largest x of fluid particles with >= 3 fluid neighbours
   within the support radius, measured from the inner face of the wall behind the column.
@@ -27,7 +27,7 @@ front_dt = float(os.environ.get("FRONT_DT", "0"))
 os.makedirs("/tmp/peer/scenes", exist_ok=True); os.makedirs("/tmp/peer/results", exist_ok=True)
 sfile = f"/tmp/peer/scenes/{label}.json"
 scene(dim, r, method, sfile, cfl_max=cfl_max, cfl_min=cfl_min, extra_cfg=extra,
-      sheet_gap=float(os.environ.get("SHEET_GAP", "3")))
+      sheet_gap=float(os.environ.get("SHEET_GAP", "2")))
 
 base = sph.Exec.SimulatorBase()
 base.init(useGui=False, sceneFile=sfile, useCache=False, outputDir=f"/tmp/peer/out/{label}", initialPause=False)

@@ -4,8 +4,8 @@
 # taichi_sph checkout with its venv active; the peer as in README.md (/tmp/peer).
 # WCSPH's dt is capped at taichi_sph's acoustic bound (the peer's CFL has no sound speed),
 # PCISPH's and DFSPH's at 1 ms, taichi_sph's dt_max; everything else is the peer's default.
-# The first timings (TIMING.md) ran with SHEET_GAP=2 in the environment; the default, 3,
-# starts the peer's fluid at rest.
+# The peer's wall sheet sits 2r from the first fluid row (SHEET_GAP, default 2); the
+# re-timing with its fluid at rest (TIMING.md, last section) ran with SHEET_GAP=3.
 here=$(cd "$(dirname "$0")" && pwd)
 cp "$here/run_case.py" "$here/make_scenes.py" "$here/time.sh" /tmp/peer/
 mkdir -p /tmp/peer/logs /tmp/peer/ours
