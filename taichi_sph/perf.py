@@ -311,8 +311,9 @@ def add_peer_front(row: dict) -> None:
     """The peer's front error beside ours (``peer_front_rms_pct`` and its shifted twin);
     a PCISPH row also gets the peer's DFSPH front (``peer_dfsph_front_rms_pct``, ...)."""
     case, solver = row["case"], row["solver"]
-    for peer_solver, prefix in ((solver, "peer_front"), ("dfsph", "peer_dfsph_front")):
-        if (case, peer_solver) in PEER_FRONT and (peer_solver == solver or solver == "pcisph"):
+    peers = [(solver, "peer_front")] + ([("dfsph", "peer_dfsph_front")] if solver == "pcisph" else [])
+    for peer_solver, prefix in peers:
+        if (case, peer_solver) in PEER_FRONT:
             row[f"{prefix}_rms_pct"], row[f"{prefix}_rms_shifted_pct"] = PEER_FRONT[(case, peer_solver)]
 
 
