@@ -14,9 +14,11 @@ import numpy as np
 
 from . import __version__
 from .io import atomic_write
+from .particles import GHOST_X
 
 CHECKPOINT = "checkpoint.npz"
-FORMAT = 3  # 2: pcisph.warm_start a fraction, pcisph.step_retries; 3: pcisph.max_shift
+FORMAT = 4  # 2: pcisph.warm_start a fraction, pcisph.step_retries; 3: pcisph.max_shift;
+# 4: per-particle fields carry the ghost slot (particles.ParticleState), no grad_scale
 _FIELD = "field:"
 
 
@@ -62,7 +64,24 @@ def _open(path: Path, with_fields: bool = False) -> tuple[dict, dict]:
         raise CheckpointError(f"{path}: checkpoint format {fmt!r}, this version reads 1 to {FORMAT}")
     if not isinstance(meta.get("scene"), dict) or not isinstance(meta["scene"].get("pcisph", {}), dict):
         raise CheckpointError(f"{path}: unreadable checkpoint (no scene table)")
+    if with_fields and meta["format"] < 4:
+        fields = _add_ghost(fields)
     return _upgrade(meta), fields
+
+
+def _add_ghost(fields: dict) -> dict:
+    """Before format 4: per-particle fields end at the last particle, and PCISPH kept its
+    kernel gradients per list slot. Append the ghost slot (far away, massless, at rest)
+    and drop the gradients; the saved lists, not padded, hold as they are."""
+    fields = {k: a for k, a in fields.items() if k != "solver.grad_scale"}
+    n = len(fields["state.x"]) if "state.x" in fields else None
+    for name, a in fields.items():
+        if n and (name.startswith("state.") or name == "solver.x_pred") and len(a) == n:
+            ghost = np.full_like(a[:1], GHOST_X if name in ("state.x", "solver.x_pred") else 0)
+            if name == "state.id":
+                ghost[:] = n
+            fields[name] = np.concatenate([a, ghost])
+    return fields
 
 
 def _upgrade(meta: dict) -> dict:

@@ -23,6 +23,13 @@ with more neighbours than slots is never truncated: its passes scan the cells in
 The loop that fills a list also hands it, still in cache, to the caller's per-particle
 hook (the solvers' density).
 
+On the CPU, LLVM runs a list loop LIST_PAD pairs at a time in SIMD lanes and the rest
+one by one; a caller that gives a ``pad_with`` id (the particle state's ghost: massless,
+far away) gets each list padded with it to a whole number of LIST_PAD, so no pair runs
+alone (2D 5k, t = 0.5 s, 11.25 neighbours: the predicted-density pass 0.155 -> 0.105 ms).
+The padded length is what ``n_neighbors`` holds and the loops run over; a list whose
+padding would not fit its row keeps its true length.
+
 The grid takes positions as an argument and knows nothing of particle state: PCISPH
 evaluates its predicted densities at predicted positions over the lists built from the
 positions at the start of the step (Solenthaler & Pajarola 2009, sec. 3).
@@ -41,6 +48,7 @@ SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thre
 # loop costs 60-110 us of thread-pool wake-up on the 2-core test machine whatever its
 # length (15 us serial, measured); a step has about ten of them.
 SERIAL_PASSES_MAX = 12_000
+LIST_PAD = 8  # f32 lanes of the CPU's AVX2 vectors, the width LLVM gives the list loops
 
 
 @ti.func
@@ -77,6 +85,7 @@ class HashGrid:
         list_slots: int = 32,
         domain=None,
         track_motion: bool = False,
+        pad_with: int | None = None,
     ):
         self.dim, self.capacity = dim, capacity
         self.h2 = radius * radius  # the neighbour radius: the support, plus the solver's skin
@@ -97,7 +106,9 @@ class HashGrid:
         # is the branch-free fill's scratch, written past a full list.
         self.list_slots = list_slots
         self.max_neighbors = list_slots - 1
-        self.n_neighbors = ti.field(ti.i32, capacity)  # true count, may exceed max_neighbors
+        # the length passes loop over (the true count, padded: _pad_list); a list that
+        # overflowed its row holds the true count, above max_neighbors
+        self.n_neighbors = ti.field(ti.i32, capacity)
         self.neighbors = ti.field(ti.i32, (capacity, list_slots))
         self.most = ti.field(ti.i32, ())  # largest neighbour count at the last build
         self.last_n = capacity
@@ -109,6 +120,10 @@ class HashGrid:
         on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
         self.serial_passes = on_cpu and capacity <= SERIAL_PASSES_MAX  # see SERIAL_PASSES_MAX
+        # lists padded to whole SIMD widths with this id (see the module docstring); GPU
+        # threads walk their lists one pair at a time, so they get none
+        self.pad = LIST_PAD if on_cpu and pad_with is not None else 1
+        self.pad_id = pad_with if pad_with is not None else -1
         self.distinct_slots = False  # whether no two cells share a slot
         if self.linear:
             self.strides = tuple(int(np.prod(cells[:d])) for d in range(dim))
@@ -220,7 +235,7 @@ class HashGrid:
         ti.loop_config(serialize=self.serial_passes)
         for i in range(n_moving):
             count = self._fill_list(i, x)
-            self.n_neighbors[i] = count
+            self.n_neighbors[i] = self._pad_list(i, count)
             ti.atomic_max(most, count)
             if n_moving < n:
                 self._tell_static(i, x, count, n_moving)
@@ -237,6 +252,19 @@ class HashGrid:
                         self.neighbors[b, q + 1] = self.neighbors[b, q]
                         q -= 1
                     self.neighbors[b, q + 1] = key
+
+    @ti.func
+    def _pad_list(self, i, count):
+        """The length i's passes loop over: ``count`` padded with ``pad_id`` to a whole
+        number of ``pad``, where that fits before the fill's scratch slot."""
+        length = count
+        if ti.static(self.pad > 1):
+            padded = (count + self.pad - 1) // self.pad * self.pad
+            if padded <= self.max_neighbors:
+                for k in range(count, padded):
+                    self.neighbors[i, k] = self.pad_id
+                length = padded
+        return length
 
     @ti.func
     def _tell_static(self, i, x: ti.template(), count, n_moving):
@@ -342,7 +370,8 @@ class HashGrid:
     @ti.func
     def for_each_neighbor(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
         """Call ``visit(i, j, r_ij, acc)`` for every neighbour j of i found at the last
-        build, with r_ij = x_i - x_j from the positions ``x`` given now."""
+        build, with r_ij = x_i - x_j from the positions ``x`` given now; with padded lists
+        also for the ghost (``pad_with``), which x must hold, at most pad - 1 times."""
         count = self.n_neighbors[i]
         if count <= self.max_neighbors:
             xi = x[i]
@@ -351,20 +380,6 @@ class HashGrid:
                 visit(i, j, xi - x[j], acc)
         else:
             self.scan_cells(i, x, visit, acc)  # (a static i still visits moving j only)
-
-    @ti.func
-    def listed(self, i):
-        """Whether i's neighbours are all in its list (else its passes scan cells)."""
-        return self.n_neighbors[i] <= self.max_neighbors
-
-    @ti.func
-    def for_each_listed(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):
-        """``visit(i, j, k, r_ij, acc)`` for the neighbour j in slot k of i's list; only
-        where ``listed(i)``. A caller can keep per-pair values by slot."""
-        xi = x[i]
-        for k in range(self.n_neighbors[i]):
-            j = self.neighbors[i, k]
-            visit(i, j, k, xi - x[j], acc)
 
     @ti.func
     def scan_cells(self, i, x: ti.template(), visit: ti.template(), acc: ti.template()):

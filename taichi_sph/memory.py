@@ -98,9 +98,7 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     table = table_size(n, math.prod(cells))
     grid_table = 2 * (table + 1) * INT + (table // 1024) * INT  # count, start, block_sum
     grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving
-    fields = n * per_particle + grid_table
-    if (solver or scene.solver) == "pcisph":
-        fields += max(n_fluid, 1) * slots * fp  # grad_scale: one per list slot of each fluid particle
+    fields = (n + 1) * per_particle + grid_table  # (+ 1: the state's ghost slot)
     staging = n * dim * 8 * 4  # float64 lattice, meshgrid, unique keys, concatenation
     frame = n_fluid * (2 * dim + 2) * 4 + 1024  # float32 x v rho p, uncompressed
     return Estimate(n_fluid, n_boundary, int(fields), int(staging), int(frame))

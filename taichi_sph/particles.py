@@ -2,7 +2,9 @@
 
 Fluid particles occupy slots ``0 .. n_fluid-1``, boundary particles ``n_fluid .. n-1``.
 Solvers may reorder particles within each range for memory locality; ``id`` follows
-each particle, and ``fluid(name)`` returns arrays in the original (id) order.
+each particle, and ``fluid(name)`` returns arrays in the original (id) order. Slot ``n``
+(``ghost``) holds no particle: massless and far from the tank, it is what the CPU's
+neighbour lists are padded with (``grid.HashGrid``), so every term it enters is 0.
 For a boundary particle ``m`` holds Psi_b = rho0 V_b (Akinci et al. 2012, eq. 5) so the
 density sum ``rho_i = sum_j m_j W_ij`` is one formula for both kinds.
 No solver data lives here: methods keep their own fields.
@@ -39,12 +41,16 @@ def fluid_positions(scene) -> np.ndarray:
     return x[np.sort(first)]
 
 
+GHOST_X = -1.0e3  # m, every coordinate of the ghost slot: far outside any tank
+
+
 @ti.data_oriented
 class ParticleState:
     def __init__(self, dim: int, n_fluid: int, n_boundary: int):
         self.dim, self.n_fluid, self.n_boundary = dim, n_fluid, n_boundary
         self.n = n_fluid + n_boundary
-        n = max(self.n, 1)
+        self.ghost = self.n  # the padding slot, see the module docstring
+        n = self.n + 1
         self.x = ti.Vector.field(dim, float, n)  # m
         self.v = ti.Vector.field(dim, float, n)  # m/s
         self.a = ti.Vector.field(dim, float, n)  # m/s^2, non-pressure acceleration
@@ -59,10 +65,12 @@ class ParticleState:
         self._tmp_int = ti.field(ti.i32, n)
 
     def load(self, x: np.ndarray, v: np.ndarray, m: np.ndarray) -> None:
-        self.x.from_numpy(x.astype(np.float32))
-        self.v.from_numpy(v.astype(np.float32))
-        self.m.from_numpy(m.astype(np.float32))
-        self.id.from_numpy(np.arange(self.n, dtype=np.int32))
+        """Positions, velocities and masses of slots 0..n-1; the ghost rests at GHOST_X, mass 0."""
+        ghost = np.full((1, self.dim), GHOST_X)
+        self.x.from_numpy(np.concatenate([x, ghost]).astype(np.float32))
+        self.v.from_numpy(np.concatenate([v, 0.0 * ghost]).astype(np.float32))
+        self.m.from_numpy(np.append(m, 0.0).astype(np.float32))
+        self.id.from_numpy(np.arange(self.n + 1, dtype=np.int32))
 
     def fluid(self, name: str) -> np.ndarray:
         """A copy of one field for the fluid particles only, in id order."""

@@ -55,14 +55,10 @@ class PCISPH(Solver):
         self.max_shift_sq = (p.max_shift * self.h_s) ** 2  # m^2
         self.last_shift_sq = 0.0  # m^2, the largest |x* - x|^2 of the last solve (where checked)
         n = max(state.n, 1)
-        self.x_pred = ti.Vector.field(self.dim, float, n)
+        self.x_pred = ti.Vector.field(self.dim, float, state.n + 1)  # (the ghost slot included: lists read it)
         self.rho_pred = ti.field(float, n)
         if self.params.final_check:
             self.p_applied = ti.field(float, n)  # p before the last update: the one whose force moved x*
-        # grad W_ij / r_ij at the step's positions, by list slot: every iteration's
-        # pressure force is taken at x(t) (sec. 3), so the gradients are computed once
-        # per step (a scalar per pair: r_ij is read with x_j anyway)
-        self.grad_scale = ti.field(float, (max(state.n_fluid, 1), self.grid.list_slots))
         self.mass = float(state.m.to_numpy()[0]) if state.n_fluid else 0.0
         sums = lattice_sums(self.W, self.dim, 2.0 * self.radius)
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
@@ -73,7 +69,7 @@ class PCISPH(Solver):
 
     def prepare(self) -> None:
         super().prepare()
-        self.x_pred.copy_from(self.state.x)  # walls never move: their predicted positions hold
+        self.x_pred.copy_from(self.state.x)  # walls (and the ghost) never move: their predicted positions hold
 
     def delta(self, dt: float) -> float:
         """delta = -1 / (beta (-sum grad W . sum grad W - sum grad W . grad W)),
@@ -136,7 +132,7 @@ class PCISPH(Solver):
             self.boundary.extrapolate_pass(g_scale)
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            s.a[i] = self.nonpressure_keeping_gradients(i, nu, nu_b, g_scale)
+            s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
             a_p = ti.Vector.zero(float, self.dim)
             if ti.static(self.warm):
                 a_p = self.pressure_accel_at(i, s.x)
@@ -151,50 +147,6 @@ class PCISPH(Solver):
             self.state.p[i] *= self.params.warm_start
         else:
             self.state.p[i] = 0.0
-
-    @ti.func
-    def nonpressure_keeping_gradients(self, i, nu, nu_b, g_scale):
-        """``nonpressure_at``, keeping each listed pair's grad W / r_ij in ``grad_scale``."""
-        a = ti.Vector.zero(float, self.dim)
-        if self.grid.listed(i):
-            acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
-            self.grid.for_each_listed(i, self.state.x, self._visit_keeping_gradient, acc)
-            a = g_scale * self.gravity
-            if ti.static(self.has_viscosity):
-                for d in ti.static(range(self.dim)):
-                    a[d] += acc[3 + d]
-        else:
-            a = self.nonpressure_at(i, nu, nu_b, g_scale)
-        return a
-
-    @ti.func
-    def _visit_keeping_gradient(self, i, j, k, r_ij, acc: ti.template()):
-        scale = self.W.grad_scale(r_ij)
-        self.grad_scale[i, k] = scale
-        grad_w = scale * r_ij
-        if ti.static(self.has_viscosity):
-            a = self._viscosity_pair(i, j, r_ij, grad_w, acc[1], acc[2])
-            for d in ti.static(range(self.dim)):
-                acc[3 + d] += a[d]
-
-    @ti.func
-    def pressure_accel_kept(self, i):
-        """``pressure_accel_at`` the step's positions, from the kept gradients."""
-        a = ti.Vector.zero(float, self.dim)
-        if self.grid.listed(i):
-            acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
-            self.grid.for_each_listed(i, self.state.x, self._visit_pressure_kept, acc)
-            for d in ti.static(range(self.dim)):
-                a[d] = acc[1 + d]
-        else:
-            a = self.pressure_accel_at(i, self.state.x)
-        return a
-
-    @ti.func
-    def _visit_pressure_kept(self, i, j, k, r_ij, acc: ti.template()):
-        a = self._pressure_pair(j, acc[0], self.grad_scale[i, k] * r_ij)
-        for d in ti.static(range(self.dim)):
-            acc[1 + d] += a[d]
 
     @ti.kernel
     def _measure(self, delta: float) -> float:
@@ -272,10 +224,13 @@ class PCISPH(Solver):
 
     @ti.func
     def predict_pass(self, dt):
-        """a_p from the current pressure, then v* = v + dt (a + a_p), x* = x + dt v*."""
+        """a_p from the current pressure at x(t) (sec. 3), then v* = v + dt (a + a_p),
+        x* = x + dt v*. The kernel gradients are computed anew each iteration: kept per
+        list slot, the forces pass that wrote them could not run as a SIMD loop (2D 5k:
+        0.19 ms more there against 0.03 ms less per iteration)."""
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            self._predict_one(i, self.pressure_accel_kept(i), dt)
+            self._predict_one(i, self.pressure_accel_at(i, self.state.x), dt)
 
     @ti.func
     def _predict_one(self, i, a_p, dt):

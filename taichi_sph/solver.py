@@ -84,6 +84,7 @@ class Solver:
             slots,
             domain=scene.tank.size,
             track_motion=self.skin > 0,
+            pad_with=state.ghost,
         )
         self.steps_since_reorder = 0
         self.phase_times: dict | None = None  # see _lap
@@ -319,12 +320,12 @@ class Solver:
         coef = nu if j < self.n_fluid else nu_b
         v_ij = s.v[i] - s.v[j]
         a = ti.Vector.zero(float, self.dim)
+        # selects, not branches: both sides are loaded and the list loop stays a SIMD loop
+        rho_j = ti.select(j < self.n_fluid, s.rho[j], self.rho0)
         if ti.static(self.artificial):
-            rho_j = s.rho[j] if j < self.n_fluid else self.rho0
             a = terms.artificial_viscosity_term(coef, self.c, s.m[j], s.rho[i], rho_j, v_ij, r_ij, self.h_s, grad_w)
         else:
-            vol_j = s.m[j] / (s.rho[j] if j < self.n_fluid else self.rho0)
-            a = terms.laminar_viscosity_term(self.dim, coef, vol_j, v_ij, r_ij, self.h_s, grad_w)
+            a = terms.laminar_viscosity_term(self.dim, coef, s.m[j] / rho_j, v_ij, r_ij, self.h_s, grad_w)
         return a
 
     @ti.func
@@ -378,9 +379,8 @@ class Solver:
 
     @ti.func
     def _pressure_pair(self, j, pi_rho2, grad_w):
-        pj_rho2 = self.state.p[j] / (self.rho0 * self.rho0)
-        if j < self.n_fluid:
-            pj_rho2 = self._p_over_rho2(j)
+        wall = self.state.p[j] / (self.rho0 * self.rho0)
+        pj_rho2 = ti.select(j < self.n_fluid, self._p_over_rho2(j), wall)  # (a select: see _viscosity_pair)
         return terms.pressure_term(self.state.m[j], pi_rho2, pj_rho2, grad_w)
 
     @ti.func

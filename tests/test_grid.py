@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_sph.grid import HashGrid
+from taichi_sph.grid import LIST_PAD, HashGrid
 
 SUPPORT = 0.1  # m
 
@@ -17,14 +17,20 @@ def neighbour_sets(
     linear: bool = True,
     skin: float = 0.0,
     X_now: np.ndarray | None = None,
+    padded: bool = False,
+    grids: list | None = None,
 ):
     """Neighbours within SUPPORT found by the grid: built at X with a list radius of
-    (1 + skin) SUPPORT, then walked at positions X_now (default X)."""
+    (1 + skin) SUPPORT, then walked at positions X_now (default X). ``padded``: the lists
+    are padded with a ghost at slot n, far away (the grid is appended to ``grids``)."""
     n = len(X)
-    x = ti.Vector.field(dim, ti.f32, n)
-    x.from_numpy(X.astype(np.float32))
+    x = ti.Vector.field(dim, ti.f32, n + 1)
+    ghost = np.full((1, dim), 1.0e3)
+    x.from_numpy(np.concatenate([X, ghost]).astype(np.float32))
     domain = (0.3,) * dim if linear else None  # linear hash over a box (particles may lie outside)
-    grid = HashGrid(n, dim, (1.0 + skin) * SUPPORT, list_slots=slots, domain=domain)
+    grid = HashGrid(n, dim, (1.0 + skin) * SUPPORT, list_slots=slots, domain=domain, pad_with=n if padded else None)
+    if grids is not None:
+        grids.append(grid)
     count = ti.field(ti.i32, n)
     id_sum = ti.field(ti.i64, n)
     id_sq = ti.field(ti.i64, n)
@@ -45,7 +51,7 @@ def neighbour_sets(
 
     grid.build(x, n, n_moving)
     if X_now is not None:
-        x.from_numpy(X_now.astype(np.float32))
+        x.from_numpy(np.concatenate([X_now, ghost]).astype(np.float32))
     run()
     return count.to_numpy(), id_sum.to_numpy(), id_sq.to_numpy()
 
@@ -70,6 +76,31 @@ def test_random_particles_match_brute_force(dim, linear):
     X[80:100, 0] = SUPPORT * np.arange(20) * 0.5  # on cell edges
     for got, want in zip(neighbour_sets(X, dim, linear=linear), brute_force(X)):
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_padded_lists_visit_the_same_neighbours(dim):
+    """Lists padded with the ghost to whole SIMD widths (the solvers' CPU lists): the
+    loops find exactly the brute-force neighbours, each list that can take its padding
+    is a whole number of LIST_PAD long, and its padding is the ghost."""
+    rng = np.random.default_rng(20 + dim)
+    X = rng.uniform(0.0, 2.0 if dim == 2 else 0.63, (1500, dim))  # 12 (2D), 25 (3D) neighbours
+    X[:40] = rng.uniform(0, 0.01, (40, dim))  # these lists overflow their slots
+    grids = []
+    got = neighbour_sets(X, dim, slots=32 if dim == 2 else 56, padded=True, grids=grids)
+    for g, w in zip(got, brute_force(X)):
+        np.testing.assert_array_equal(g, w)
+    grid, n, true_count = grids[0], len(X), brute_force(X)[0]
+    if grid.pad == 1:
+        pytest.skip("lists are padded on the CPU only")
+    length, rows = grid.n_neighbors.to_numpy(), grid.neighbors.to_numpy()
+    fits = -(-true_count // LIST_PAD) * LIST_PAD <= grid.max_neighbors
+    assert fits.sum() > 1000 and (~fits).sum() > 0
+    np.testing.assert_array_equal(length[fits], -(-true_count[fits] // LIST_PAD) * LIST_PAD)
+    np.testing.assert_array_equal(length[~fits], true_count[~fits])
+    for i in np.flatnonzero(fits)[:300]:
+        assert np.all(rows[i, true_count[i] : length[i]] == n)
+        assert n not in rows[i, : true_count[i]]
 
 
 @pytest.mark.parametrize("linear", [True, False], ids=["linear_hash", "xor_hash"])

@@ -22,7 +22,7 @@ from taichi_sph.boundary import make_boundary
 from taichi_sph.checkpoint import CheckpointError, load_checkpoint, read_meta, save_checkpoint
 from taichi_sph.io import load_frame, read_frames
 from taichi_sph.memory import boundary_count, check_resources, estimate, fluid_count
-from taichi_sph.particles import fluid_positions
+from taichi_sph.particles import GHOST_X, fluid_positions
 from taichi_sph.scene import list_scenes, load_scene, parse_scene, scene_to_data
 from taichi_sph.simulation import Simulation, _walk
 
@@ -188,19 +188,28 @@ def test_checkpoint_restores_bit_for_bit(small_sims, tmp_path):
         b.load_state_dict(state)
 
 
-@pytest.mark.parametrize("old_format", [1, 2])
+@pytest.mark.parametrize("old_format", [1, 2, 3])
 def test_older_checkpoint_still_resumes(small_sims, tmp_path, old_format):
-    """A checkpoint of the version before step redos (1: warm_start was a bool, no redo)
-    or before redos for a particle's shift (2): the resumed run goes on as it would have."""
+    """A checkpoint of the version before step redos (1: warm_start was a bool, no redo),
+    before redos for a particle's shift (2) or before the ghost slot (3: fields end at the
+    last particle, PCISPH kept its gradients): the resumed run goes on as it would have."""
     a = small_sims[0]
     save_checkpoint(tmp_path, a, {"note": "test"})
     path = tmp_path / "checkpoint.npz"
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
+    n = a.state.n
+    for k in list(arrays):  # what format 4 added
+        if (k.startswith("field:state.") or k == "field:solver.x_pred") and len(arrays[k]) == n + 1:
+            arrays[k] = arrays[k][:n]
+    if a.solver_name == "pcisph":
+        arrays["field:solver.grad_scale"] = np.zeros((a.state.n_fluid, a.solver.grid.list_slots), np.float32)
     meta = json.loads(str(arrays["meta"]))
     meta["format"] = old_format
-    del meta["scene"]["pcisph"]["max_shift"]
-    new_scalars = ["checks_shift", "max_shift_sq", "last_shift_sq"]  # what format 3 added
+    new_scalars = []
+    if old_format < 3:
+        del meta["scene"]["pcisph"]["max_shift"]
+        new_scalars += ["checks_shift", "max_shift_sq", "last_shift_sq"]  # what format 3 added
     if old_format == 1:
         meta["scene"]["pcisph"]["warm_start"] = False
         del meta["scene"]["pcisph"]["step_retries"]
@@ -211,13 +220,14 @@ def test_older_checkpoint_still_resumes(small_sims, tmp_path, old_format):
     np.savez(path, **arrays)
     state = load_checkpoint(path)
     scene = parse_scene(state["scene"], "old", str(path))  # what --resume does
-    assert scene.pcisph.max_shift == 0.0
+    assert scene.pcisph.max_shift == (1.0 if old_format == 3 else 0.0)
     assert scene.pcisph.warm_start == 0.0 and scene.pcisph.step_retries == (0 if old_format == 1 else 3)
     resumed = Simulation(scene, solver=a.solver_name)
     resumed.load_state_dict(state)
     assert resumed.t == a.t and np.array_equal(resumed.state.fluid("x"), a.state.fluid("x"))
-    if a.solver_name == "pcisph":  # no redo for a shift, and none at all before format 2
-        assert not resumed.solver.checks_shift
+    assert resumed.state.m.to_numpy()[n] == 0.0 and np.all(resumed.state.x.to_numpy()[n] == GHOST_X)
+    if a.solver_name == "pcisph":  # no redo for a shift before format 3, and none at all before 2
+        assert resumed.solver.checks_shift == (old_format == 3)
         assert resumed.solver.max_retries == (0 if old_format == 1 else 3)
     resumed.step()
     assert resumed.t > a.t
