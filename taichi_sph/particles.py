@@ -68,7 +68,7 @@ class ParticleState:
         """Positions, velocities and masses of slots 0..n-1; the ghost rests at GHOST_X, mass 0."""
         ghost = np.full((1, self.dim), GHOST_X)
         self.x.from_numpy(np.concatenate([x, ghost]).astype(np.float32))
-        self.v.from_numpy(np.concatenate([v, 0.0 * ghost]).astype(np.float32))
+        self.v.from_numpy(np.concatenate([v, np.zeros_like(ghost)]).astype(np.float32))
         self.m.from_numpy(np.append(m, 0.0).astype(np.float32))
         self.id.from_numpy(np.arange(self.n + 1, dtype=np.int32))
 

@@ -91,8 +91,7 @@ def test_padded_lists_visit_the_same_neighbours(dim):
     for g, w in zip(got, brute_force(X)):
         np.testing.assert_array_equal(g, w)
     grid, n, true_count = grids[0], len(X), brute_force(X)[0]
-    if grid.pad == 1:
-        pytest.skip("lists are padded on the CPU only")
+    assert grid.pad == LIST_PAD  # the suite runs on the CPU, where lists are padded
     length, rows = grid.n_neighbors.to_numpy(), grid.neighbors.to_numpy()
     fits = -(-true_count // LIST_PAD) * LIST_PAD <= grid.max_neighbors
     assert fits.sum() > 1000 and (~fits).sum() > 0
