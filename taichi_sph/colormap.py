@@ -8,6 +8,8 @@ minimum lands on the first entry and the maximum on the last.
 import numpy as np
 import taichi as ti
 
+from .odop import data_oriented
+
 TABLE_SIZE = 256
 
 
@@ -46,7 +48,7 @@ QUANTITIES = {  # name -> (label with unit, per-particle value)
 }
 
 
-@ti.data_oriented
+@data_oriented
 class ColorMap:
     def __init__(self, name: str = "viridis", n: int = TABLE_SIZE):
         self.name = name

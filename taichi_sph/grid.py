@@ -41,6 +41,7 @@ import numpy as np
 import taichi as ti
 
 from .grid_layout import DOMAIN_MARGIN, SCAN_BLOCK, box_cells, cell_size, table_size
+from .odop import data_oriented
 
 HASH_PRIMES = (73856093, 19349663, 83492791)
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
@@ -74,7 +75,7 @@ def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.templat
         dst[k] += block_sum[k // SCAN_BLOCK]
 
 
-@ti.data_oriented
+@data_oriented
 class HashGrid:
     def __init__(
         self,

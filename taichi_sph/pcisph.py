@@ -32,11 +32,12 @@ import math
 
 import taichi as ti
 
+from .odop import data_oriented
 from .smoothing import lattice_sums
 from .solver import Solver
 
 
-@ti.data_oriented
+@data_oriented
 class PCISPH(Solver):
     name = "pcisph"
     uses_sound_speed = False  # the step is bounded by velocity and force only

@@ -18,6 +18,7 @@ import taichi as ti
 from .boundary import make_boundary
 from .colormap import QUANTITIES
 from .io import load_frame, read_frames
+from .odop import data_oriented
 from .render import Renderer, quantity_label
 from .scene import parse_scene
 
@@ -212,7 +213,7 @@ def load_run(run_dir) -> Run:
     return Run(path, scene, frames, summary)
 
 
-@ti.data_oriented
+@data_oriented
 class FrameFields:
     """One saved frame in Taichi fields, shaped like ParticleState's fluid part."""
 

@@ -15,8 +15,10 @@ import math
 
 import taichi as ti
 
+from .odop import data_oriented
 
-@ti.data_oriented
+
+@data_oriented
 class CubicSpline:
     def __init__(self, h: float, dim: int):
         self.h, self.dim = h, dim
@@ -51,7 +53,7 @@ class CubicSpline:
         return self.sigma * dw / (self.h * ti.max(r, 1e-12 * self.h))
 
 
-@ti.data_oriented
+@data_oriented
 class Muller:
     def __init__(self, h: float, dim: int):
         self.h, self.dim = h, dim

@@ -20,6 +20,7 @@ import taichi as ti
 from . import terms
 from .grid import HashGrid
 from .grid_layout import list_slots
+from .odop import data_oriented
 from .particles import ParticleState
 from .smoothing import make_kernel
 
@@ -51,7 +52,7 @@ class Diverged(RuntimeError):
     """The health check found a state that cannot be trusted."""
 
 
-@ti.data_oriented
+@data_oriented
 class Solver:
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound

@@ -8,6 +8,7 @@ option ``eos = "linear"``.
 
 import taichi as ti
 
+from .odop import data_oriented
 from .solver import Solver
 
 
@@ -24,7 +25,7 @@ def linear_pressure(rho, rho0, k, gamma):
 EQUATIONS_OF_STATE = {"tait": tait_pressure, "linear": linear_pressure}
 
 
-@ti.data_oriented
+@data_oriented
 class WCSPH(Solver):
     name = "wcsph"
     uses_sound_speed = True
