@@ -30,7 +30,6 @@ order.
 
 import math
 
-import numpy as np
 import taichi as ti
 
 from .odop import data_oriented
@@ -68,7 +67,6 @@ class PCISPH(Solver):
         self.redone_iterations = 0  # iterations of the last step's solves that were redone
         self.last_error = 0.0
         self.last_converged = True
-        self._stats_out = np.zeros(12)  # see _step_in_kernel
 
     def prepare(self) -> None:
         super().prepare()
@@ -84,42 +82,24 @@ class PCISPH(Solver):
         """The step's first kernel set the starting p (``_after_density``) and made the first
         prediction (``forces_pass``); each call of ``_iterate`` is one iteration. With
         every pass on one thread (small scenes on the CPU) the loop runs in one kernel."""
-        tol, lo, hi = self._loop_bounds()
+        tol = self.params.tolerance / 100.0
         delta = self.delta(dt)
+        lo, hi = self.params.min_iterations, self.params.max_iterations
         g_scale = self.gravity_scale
         if self.grid.serial_passes:
             out = self._stats_out
             self._iterate_in_kernel(delta, dt, g_scale, tol, lo, hi, out)
-            self._record_solve(out[0], out[1], out[2], tol)
+            iterations, error, self.last_shift_sq = int(out[0]), float(out[1]), float(out[2])
         else:
             iterations = 0
             error = self._measure(delta) if self.params.final_check else math.inf
             while (error > tol or iterations < lo) and iterations < hi:
                 error = self._iterate(delta, dt, g_scale)
                 iterations += 1
-            self._record_solve(iterations, error, self._max_shift_sq() if self.checks_shift else 0.0, tol)
-
-    def _loop_bounds(self) -> tuple:
-        p = self.params
-        return p.tolerance / 100.0, p.min_iterations, p.max_iterations
-
-    def _record_solve(self, iterations, error, shift_sq, tol: float) -> None:
-        self.last_iterations, self.last_error, self.last_shift_sq = int(iterations), float(error), float(shift_sq)
-        self.last_converged = self.last_error <= tol
-
-    def step_in_one_kernel(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
-        """The whole step as one kernel, where every pass runs on one thread: lists and
-        forces, the loop, its redos at half dt (``redo_at_half_dt``'s rule, without the
-        list rebuild: x has not moved) and the integration. Two kernel launches fewer
-        than ``Solver.step``'s three-kernel path, whose result it gives bit for bit.
-        Returns (dt taken, redos)."""
-        tol, lo, hi = self._loop_bounds()
-        out = self._stats_out
-        self._step_in_kernel(nu, nu_b, g_scale, dt, self.delta(dt), tol, lo, hi, out, rebuild)
-        retries = int(out[10])
-        self._record_solve(out[7], out[8], out[9], tol)
-        self.redone_iterations = int(out[11])
-        return dt * 0.5**retries, retries
+            if self.checks_shift:
+                self.last_shift_sq = self._max_shift_sq()
+        self.last_iterations, self.last_error = iterations, error
+        self.last_converged = error <= tol
 
     def redo_at_half_dt(self, retries: int) -> bool:
         """After a solve that ended above the tolerance at ``max_iterations``, or whose
@@ -154,14 +134,10 @@ class PCISPH(Solver):
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
-            self._first_prediction(i, dt)
-
-    @ti.func
-    def _first_prediction(self, i, dt):
-        a_p = ti.Vector.zero(float, self.dim)
-        if ti.static(self.warm):
-            a_p = self.pressure_accel_at(i, self.state.x)
-        self._predict_one(i, a_p, dt)
+            a_p = ti.Vector.zero(float, self.dim)
+            if ti.static(self.warm):
+                a_p = self.pressure_accel_at(i, s.x)
+            self._predict_one(i, a_p, dt)
 
     @ti.func
     def _after_density(self, i):
@@ -187,50 +163,6 @@ class PCISPH(Solver):
     ):
         """The loop of ``solve_pressure`` as one serial task; out[0:3] = iterations,
         error, largest |x* - x|^2 (0 where not checked)."""
-        iterations, error, shift_sq = self.serial_solve(delta, dt, g_scale, tol, lo, hi)
-        out[0], out[1], out[2] = iterations, error, shift_sq
-
-    @ti.kernel
-    def _step_in_kernel(
-        self,
-        nu: float,
-        nu_b: float,
-        g_scale: float,
-        dt: float,
-        delta: float,
-        tol: float,
-        lo: ti.i32,
-        hi: ti.i32,
-        out: ti.types.ndarray(),
-        rebuild: ti.template(),
-    ):
-        """``step_in_one_kernel``: out[0:7] as ``integrate_pass`` writes them; out[7:12] =
-        the last solve's iterations, error and largest |x* - x|^2, the redos, and the
-        iterations of the solves redone."""
-        self.lists_and_density(rebuild)
-        self.forces_pass(nu, nu_b, g_scale, dt)
-        dt_try, delta_try = dt, delta
-        retries, redone = 0, 0
-        iterations, error, shift_sq = 0, 0.0, 0.0
-        while True:
-            iterations, error, shift_sq = self.serial_solve(delta_try, dt_try, g_scale, tol, lo, hi)
-            done = error <= tol
-            if ti.static(self.checks_shift):
-                done = done and not shift_sq > self.max_shift_sq
-            if done or retries >= self.max_retries:
-                break
-            retries += 1
-            redone += iterations
-            dt_try *= 0.5
-            delta_try *= 4.0  # delta ~ 1 / dt^2 (eq. 8)
-            self.restart_pass(g_scale, dt_try)
-        self.integrate_pass(dt_try, out)
-        out[7], out[8], out[9], out[10], out[11] = iterations, error, shift_sq, retries, redone
-
-    @ti.func
-    def serial_solve(self, delta, dt, g_scale, tol, lo, hi):
-        """The loop of ``solve_pressure`` on one thread: (iterations, error, largest
-        |x* - x|^2, 0 where not checked)."""
         iterations, error = 0, ti.math.inf
         if ti.static(self.params.final_check):
             error = self.measure(delta)
@@ -240,21 +172,7 @@ class PCISPH(Solver):
         shift_sq = 0.0
         if ti.static(self.checks_shift):
             shift_sq = self.max_shift_sq_pass()
-        return iterations, error, shift_sq
-
-    @ti.func
-    def restart_pass(self, g_scale, dt):
-        """A redo's start, as ``forces_pass`` starts a step: fluid pressure 0 (the warm
-        start is dropped, as ``redo_at_half_dt`` drops it) and the first prediction; the
-        non-pressure acceleration holds (x and v have not moved)."""
-        ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
-            self.state.p[i] = 0.0
-        if ti.static(self.warm):
-            self.boundary.extrapolate_pass(g_scale)
-        ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
-            self._first_prediction(i, dt)
+        out[0], out[1], out[2] = iterations, error, shift_sq
 
     @ti.kernel
     def _max_shift_sq(self) -> float:

@@ -125,8 +125,7 @@ class Solver:
     # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
     # top-level parallel loop costs a thread-pool wake-up (see grid.SERIAL_PASSES_MAX).
     # So passes are ti.funcs with one top-level loop each, composed into few kernels: a
-    # WCSPH step is one launch; PCISPH one where every pass runs on one thread (small
-    # scenes on the CPU), otherwise two plus one per iteration.
+    # WCSPH step is one launch, PCISPH two plus one per iteration.
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt, or by a fraction of it where ``redo_at_half_dt``
         says so; the returned stats hold the dt taken."""
@@ -146,8 +145,6 @@ class Solver:
             self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out, rebuild)
             if timed:
                 self._lap("grid, density, forces, integrate")
-        elif self.grid.serial_passes and not timed:
-            dt, retries = self.step_in_one_kernel(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
         else:
             self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
             if timed:
@@ -163,16 +160,11 @@ class Solver:
             self._integrate_and_reduce(dt, out)
             if timed:
                 self._lap("integrate")
-        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = out[:7].tolist()
+        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = out.tolist()
         self.rebuild_due = self.skin == 0 or not moved_sq <= self.moved_limit_sq
         return StepStats(
             v_max, a_max, err_sum / max(self.n_fluid, 1), err_max, int(bad), int(outside), dt=dt, retries=retries
         )
-
-    def step_in_one_kernel(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
-        """An iterating solver's whole step as one kernel, where every pass runs on one
-        thread: (dt taken, redos)."""
-        raise NotImplementedError
 
     def redo_at_half_dt(self, retries: int) -> bool:
         """Whether the pressure solve just done is thrown away and the step redone with

@@ -105,27 +105,6 @@ def test_nonconverged_step_is_redone_at_half_dt(small_dam):
     assert s["pcisph_iterations_avg"] == 16 and s["pcisph_iterations_max"] == 4  # 4 solves of 4 a step
 
 
-def test_one_kernel_step_matches_the_three_kernel_path(small_dam):
-    """Small CPU scenes run each PCISPH step as one kernel, its redos at half dt included;
-    timed by phase (the perf bench), the same step runs as three kernels with the redos
-    driven from Python. A tolerance that most steps meet only after redos, and the warm
-    start (whose redo restarts from p = 0): both paths give the same run bit for bit."""
-    scene = with_pcisph(small_dam, tolerance=0.05, max_iterations=6, warm_start=0.5)
-    runs = []
-    for timed in (False, True):
-        sim = Simulation(scene, solver="pcisph")
-        assert sim.solver.grid.serial_passes
-        if timed:
-            sim.solver.phase_times = {}
-        taken = [sim.step() for _ in range(40)]
-        untimed = {k: v for k, v in sim.summary().items() if not ("wall" in k or "per_s" in k or "first_step" in k)}
-        runs.append((sim.state.x.to_numpy(), sim.state.v.to_numpy(), sim.t, untimed, taken))
-    (x1, v1, t1, s1, steps1), (x2, v2, t2, s2, steps2) = runs
-    assert s1["pcisph_retries"] > 20  # redos happened (29 in these 40 steps)
-    assert steps1 == steps2 and t1 == t2 and s1 == s2
-    assert np.array_equal(x1, x2) and np.array_equal(v1, v2)
-
-
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
 def test_step_that_moves_a_particle_too_far_is_redone_at_half_dt(small_dam, parallel, monkeypatch):
     """max_shift = 0.05 h: a step whose prediction moves a fluid particle more than h / 20
