@@ -158,6 +158,10 @@ def init_taichi(arch: str, f64: bool = False, debug: bool = False) -> str:
     actual = {ti.cpu: "cpu", ti.x64: "cpu", ti.cuda: "cuda", ti.vulkan: "vulkan"}.get(actual, str(actual))
     if actual != arch:
         raise InputError(f"--arch {arch}: backend not available here (Taichi fell back to {actual}; use --arch cpu)")
+    if actual == "cpu":
+        from .threads import pin_cpu_workers
+
+        pin_cpu_workers()
     return actual
 
 

@@ -13,6 +13,10 @@ import taichi as ti
 
 ti.init(arch=ti.cpu, default_fp=ti.f32, offline_cache=True, log_level=ti.WARN)
 
+from taichi_sph.threads import pin_cpu_workers  # as the command line does (cli.init_taichi)
+
+pin_cpu_workers()
+
 
 @pytest.fixture(scope="session")
 def taichi_cpu():
