@@ -38,17 +38,6 @@ def _thread_cpu_ns() -> dict[int, int]:
     return out
 
 
-_probe_out = None
-
-
-def _probe():
-    global _probe_out
-    if _probe_out is None:
-        _probe_out = ti.field(ti.f32, PROBE_ITEMS)
-    _probe_kernel(_probe_out)
-    ti.sync()
-
-
 @ti.kernel
 def _probe_kernel(out: ti.template()):
     for i in range(PROBE_ITEMS):
@@ -67,10 +56,13 @@ def pin_cpu_workers() -> list[int]:
     n_workers = ti.lang.impl.current_cfg().cpu_max_num_threads
     if n_workers != len(cpus) or n_workers < 2:
         return []
-    _probe()  # compiles it
+    out = ti.field(ti.f32, PROBE_ITEMS)
+    _probe_kernel(out)  # compiles it
+    ti.sync()
     before, caller = _thread_cpu_ns(), threading.get_native_id()
     for _ in range(MAX_PROBE_RUNS):  # until every worker has taken its share
-        _probe()
+        _probe_kernel(out)
+        ti.sync()
         after = _thread_cpu_ns()
         busy = [tid for tid, ns in after.items() if tid != caller and ns - before.get(tid, ns) >= MIN_PROBE_NS]
         if len(busy) >= n_workers:
