@@ -3,7 +3,6 @@
 import os
 import threading
 
-import pytest
 import taichi as ti
 
 from taichi_sph import threads
@@ -16,8 +15,9 @@ def _affinity(tid):
 def test_each_worker_gets_its_own_core(taichi_cpu):
     cpus = sorted(os.sched_getaffinity(0))
     n_workers = ti.lang.impl.current_cfg().cpu_max_num_threads
-    if len(cpus) < 2 or n_workers != len(cpus):
-        pytest.skip(f"{n_workers} Taichi workers for {len(cpus)} usable CPUs: nothing is pinned by design")
+    if len(cpus) < 2 or n_workers != len(cpus):  # not one worker per usable core: left alone by design
+        assert threads.pin_cpu_workers() == []
+        return
     caller = set(_affinity(threading.get_native_id()))
     pinned = threads.pin_cpu_workers()
     assert len(pinned) == n_workers
