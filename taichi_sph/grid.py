@@ -118,7 +118,7 @@ class HashGrid:
         # (in first-touch order): a pass over walls need visit only these
         self.near_static = ti.field(ti.i32, max(capacity, 1))
         self.n_near_static = ti.field(ti.i32, ())
-        on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+        self.on_cpu = on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
         self.serial_passes = on_cpu and capacity <= SERIAL_PASSES_MAX  # see SERIAL_PASSES_MAX
         # lists padded to whole SIMD widths with this id (see the module docstring); GPU
@@ -190,12 +190,24 @@ class HashGrid:
     @ti.func
     def build_pass(self, x: ti.template(), n, n_moving, on_list: ti.template()):
         """The sort, then for each moving particle i: its list, the walls in it told
-        (transposition), and ``on_list(i)``; last, each wall's list put in order."""
+        (transposition), and ``on_list(i)``; last, each wall's list put in order. A team
+        (``team``) runs the same passes, ``sort_pass`` on one member and the others in
+        shares."""
+        self.sort_pass(x, n, n_moving)
+        self.scatter_pass(x, 0, n, n_moving)
+        self.most[None] = self.fill_pass(x, 0, n_moving, n, n_moving, on_list)
+        if ti.static(not self.serial_passes):  # (one thread appended in order already)
+            self.order_static_lists(0, self.n_near_static[None])
+
+    @ti.func
+    def sort_pass(self, x: ti.template(), n, n_moving):
+        """Slot and within-slot rank of particles 0..n-1, and the slots' starts."""
         # The within-slot rank comes from an atomic counter: counted by one thread, it does
         # not depend on timing, so neighbour sums run in the same order and runs are
         # bit-identical (deterministic). On the CPU the whole sort is serial: serial loops
         # cost far less than the thread pool's start-up.
         self.n_moving[None] = n_moving
+        self.n_near_static[None] = 0
         if ti.static(self.serial_sort):
             ti.loop_config(serialize=True)
             for s in range(self.table_size):
@@ -221,8 +233,12 @@ class HashGrid:
                 for i in range(n):
                     self._count_one(x, i)
             exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
+
+    @ti.func
+    def scatter_pass(self, x: ti.template(), lo, hi, n_moving):
+        """Particles lo..hi-1 into their sorted places (static ones' lists emptied)."""
         ti.loop_config(serialize=self.serial_passes)
-        for i in range(n):
+        for i in range(lo, hi):
             k = self.start[self.slot[i]] + self.rank[i]
             self.sorted_id[k] = i
             if ti.static(self.distinct_slots):
@@ -231,28 +247,37 @@ class HashGrid:
                 self.x_built[i] = x[i]
             if i >= n_moving:
                 self.n_neighbors[i] = 0
+
+    @ti.func
+    def fill_pass(self, x: ti.template(), lo, hi, n, n_moving, on_list: ti.template()):
+        """The lists of moving particles lo..hi-1, told to their static neighbours, and
+        ``on_list(i)``; returns the largest neighbour count."""
         most = 0
-        self.n_near_static[None] = 0
         ti.loop_config(serialize=self.serial_passes)
-        for i in range(n_moving):
+        for i in range(lo, hi):
             count = self._fill_list(i, x)
             self.n_neighbors[i] = self._pad_list(i, count)
             ti.atomic_max(most, count)
             if n_moving < n:
                 self._tell_static(i, x, count, n_moving)
             on_list(i)
-        self.most[None] = most
-        if ti.static(not self.serial_passes):  # (one thread appended in order already)
-            for w in range(self.n_near_static[None]):  # sort each short list: the order must not depend on threads
-                b = self.near_static[w]
-                m = ti.min(self.n_neighbors[b], self.max_neighbors)
-                for k in range(1, m):
-                    key = self.neighbors[b, k]
-                    q = k - 1
-                    while q >= 0 and self.neighbors[b, q] > key:
-                        self.neighbors[b, q + 1] = self.neighbors[b, q]
-                        q -= 1
-                    self.neighbors[b, q + 1] = key
+        return most
+
+    @ti.func
+    def order_static_lists(self, lo, hi):
+        """Sort the lists of near_static[lo:hi] (walls): appended by several threads, their
+        order would depend on timing, and the sums over them with it."""
+        ti.loop_config(serialize=self.serial_passes)
+        for w in range(lo, hi):
+            b = self.near_static[w]
+            m = ti.min(self.n_neighbors[b], self.max_neighbors)
+            for k in range(1, m):
+                key = self.neighbors[b, k]
+                q = k - 1
+                while q >= 0 and self.neighbors[b, q] > key:
+                    self.neighbors[b, q + 1] = self.neighbors[b, q]
+                    q -= 1
+                self.neighbors[b, q + 1] = key
 
     @ti.func
     def _pad_list(self, i, count):

@@ -35,6 +35,7 @@ import taichi as ti
 from .odop import data_oriented
 from .smoothing import lattice_sums
 from .solver import Solver
+from .team import DENSITY_ERROR_SUMS, SHIFT_SUMS, compiled_plainly, share
 
 
 @data_oriented
@@ -101,6 +102,33 @@ class PCISPH(Solver):
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
 
+    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float) -> tuple:
+        """The whole step as one team kernel (team.py): lists, forces, the loop, its redos
+        at half dt (``redo_at_half_dt``'s rule; the lists are not rebuilt, x has not
+        moved) and the integration."""
+        p = self.params
+        tol = p.tolerance / 100.0
+        out = self._stats_out
+        launch = self.team.next_launch()
+        with compiled_plainly():
+            self._team_step(
+                nu,
+                nu_b,
+                g_scale,
+                dt,
+                self.delta(dt),
+                tol,
+                p.min_iterations,
+                p.max_iterations,
+                launch,
+                self.team.run_solo,
+                out,
+            )
+        self.last_iterations, self.last_error, self.last_shift_sq = int(out[7]), float(out[8]), float(out[9])
+        self.last_converged = self.last_error <= tol
+        retries, self.redone_iterations = int(out[10]), int(out[11])
+        return dt * 0.5**retries, retries
+
     def redo_at_half_dt(self, retries: int) -> bool:
         """After a solve that ended above the tolerance at ``max_iterations``, or whose
         prediction moved a particle more than ``max_shift`` h: redo the step with the
@@ -128,16 +156,25 @@ class PCISPH(Solver):
         pressure the density pass left (``_after_density``): 0 as in Algorithm 1, so
         a_p = 0 and nothing reads a neighbour's p, or the warm start's (walls get
         theirs before the first use)."""
-        s = self.state
         if ti.static(self.warm):
             self.boundary.extrapolate_pass(g_scale)
+        self.first_prediction_pass(nu, nu_b, g_scale, dt, 0, self.n_fluid)
+
+    @ti.func
+    def first_prediction_pass(self, nu, nu_b, g_scale, dt, lo, hi):
+        """``forces_pass``'s loop, for fluid particles lo..hi-1."""
+        s = self.state
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
-            a_p = ti.Vector.zero(float, self.dim)
-            if ti.static(self.warm):
-                a_p = self.pressure_accel_at(i, s.x)
-            self._predict_one(i, a_p, dt)
+            self._first_prediction(i, dt)
+
+    @ti.func
+    def _first_prediction(self, i, dt):
+        a_p = ti.Vector.zero(float, self.dim)
+        if ti.static(self.warm):
+            a_p = self.pressure_accel_at(i, self.state.x)
+        self._predict_one(i, a_p, dt)
 
     @ti.func
     def _after_density(self, i):
@@ -171,19 +208,19 @@ class PCISPH(Solver):
             iterations += 1
         shift_sq = 0.0
         if ti.static(self.checks_shift):
-            shift_sq = self.max_shift_sq_pass()
+            shift_sq = self.max_shift_sq_pass(0, self.n_fluid)
         out[0], out[1], out[2] = iterations, error, shift_sq
 
     @ti.kernel
     def _max_shift_sq(self) -> float:
-        return self.max_shift_sq_pass()
+        return self.max_shift_sq_pass(0, self.n_fluid)
 
     @ti.func
-    def max_shift_sq_pass(self):
-        """The largest |x* - x|^2 over fluid: how far the prediction moves a particle."""
+    def max_shift_sq_pass(self, lo, hi):
+        """The largest |x* - x|^2 over fluid lo..hi-1: how far the prediction moves a particle."""
         shift_sq = 0.0
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             ti.atomic_max(shift_sq, (self.x_pred[i] - self.state.x[i]).norm_sqr())
         return shift_sq
 
@@ -196,19 +233,23 @@ class PCISPH(Solver):
         error = 0.0
         if ti.static(self.params.final_check):
             self.boundary.extrapolate_pass(g_scale)
-            self.predict_pass(dt)
+            self.predict_pass(dt, 0, self.n_fluid)
             error = self.measure(delta)
         else:
             error = self.measure(delta)
             self.boundary.extrapolate_pass(g_scale)
-            self.predict_pass(dt)
+            self.predict_pass(dt, 0, self.n_fluid)
         return error
 
     @ti.func
     def measure(self, delta):
         """rho* at x*, p += delta (rho* - rho0); the density error: max or mean over
         fluid of max(rho*/rho0 - 1, 0)."""
-        err = self.correct_pass(delta)
+        return self.density_error(self.correct_pass(delta, 0, self.n_fluid))
+
+    @ti.func
+    def density_error(self, err):
+        """The loop's error from the sum and max of the compression over fluid."""
         error = err[0] / ti.max(self.n_fluid, 1)
         if ti.static(self.params.error_measure == "max"):
             error = err[1]
@@ -224,13 +265,13 @@ class PCISPH(Solver):
             self.state.p[i] = self.p_applied[i]
 
     @ti.func
-    def predict_pass(self, dt):
+    def predict_pass(self, dt, lo, hi):
         """a_p from the current pressure at x(t) (sec. 3), then v* = v + dt (a + a_p),
         x* = x + dt v*. The kernel gradients are computed anew each iteration: kept per
         list slot, the forces pass that wrote them could not run as a SIMD loop (2D 5k:
         0.19 ms more there against 0.03 ms less per iteration)."""
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             self._predict_one(i, self.pressure_accel_at(i, self.state.x), dt)
 
     @ti.func
@@ -242,12 +283,12 @@ class PCISPH(Solver):
         self.x_pred[i] = x
 
     @ti.func
-    def correct_pass(self, delta):
+    def correct_pass(self, delta, lo, hi):
         """rho* at x* by the shared density pass, then p += delta (rho* - rho0) (eq. 9);
-        the sum and max over fluid of max(rho*/rho0 - 1, 0)."""
+        the sum and max over fluid lo..hi-1 of max(rho*/rho0 - 1, 0)."""
         err_sum, err_max = 0.0, 0.0
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             rho_pred, _ = self.density_at(i, self.x_pred)
             self.rho_pred[i] = rho_pred
             rho_err = rho_pred - self.rho0
@@ -261,3 +302,119 @@ class PCISPH(Solver):
             err_sum += e
             ti.atomic_max(err_max, e)
         return ti.Vector([err_sum, err_max])
+
+    # --- the step run by a team (team.py, Solver.team_*) ------------------------
+    @ti.kernel
+    def _team_step(
+        self,
+        nu: float,
+        nu_b: float,
+        g_scale: float,
+        dt: float,
+        delta: float,
+        tol: float,
+        it_min: ti.i32,
+        it_max: ti.i32,
+        launch: ti.i32,
+        solo: ti.i32,
+        out: ti.types.ndarray(),
+    ):
+        """``step_as_team``: out[0:7] as ``integrate_pass`` writes them; out[7:12] = the
+        last solve's iterations, error and largest |x* - x|^2, the redos, and the
+        iterations of the solves redone."""
+        team = self.team
+        for q in range(team.loop_items):
+            member = team.member(q)
+            if member >= 0:
+                works, complete = team.join(member, launch, solo)
+                if works:
+                    p0, p1 = team.parts(member, complete)
+                    self.team_lists_and_density(member, complete, p0, p1)
+                    dt_try, delta_try = dt, delta
+                    retries, redone = 0, 0
+                    iterations, error, shift_sq = 0, 0.0, 0.0
+                    while True:  # each pass inlined once: the kernel compiles in a third of the time
+                        if retries > 0:  # a redo: fluid pressure 0, as redo_at_half_dt sets it
+                            self._team_zero_pressure(complete, p0, p1)
+                        if ti.static(self.warm):
+                            self.team_walls(complete, p0, p1, g_scale)
+                        # (a redo computes the non-pressure acceleration again: x and v are as they were)
+                        self._team_first_prediction(complete, p0, p1, nu, nu_b, g_scale, dt_try)
+                        iterations, error, shift_sq = self._team_solve(
+                            complete, p0, p1, delta_try, dt_try, g_scale, tol, it_min, it_max
+                        )
+                        done = error <= tol
+                        if ti.static(self.checks_shift):
+                            done = done and not shift_sq > self.max_shift_sq
+                        if done or retries >= self.max_retries:
+                            break
+                        retries += 1
+                        redone += iterations
+                        dt_try *= 0.5
+                        delta_try *= 4.0  # delta ~ 1 / dt^2 (eq. 8)
+                    self.team_integrate(member, complete, p0, p1, dt_try, out)
+                    if member == 0:
+                        out[7], out[8], out[9], out[10], out[11] = iterations, error, shift_sq, retries, redone
+
+    @ti.func
+    def _team_first_prediction(self, complete, p0, p1, nu, nu_b, g_scale, dt):
+        for part in range(p0, p1):
+            lo, hi = share(part, self.team.size, self.n_fluid)
+            self.first_prediction_pass(nu, nu_b, g_scale, dt, lo, hi)
+        self.team.barrier(complete)
+
+    @ti.func
+    def _team_solve(self, complete, p0, p1, delta, dt, g_scale, tol, it_min, it_max):
+        """``solve_pressure``'s loop: (iterations, error, largest |x* - x|^2 or 0)."""
+        iterations, error = 0, ti.math.inf
+        if ti.static(self.params.final_check):  # measure, then (walls, predict, measure) per iteration
+            iterations = -1
+            while True:
+                if iterations >= 0:
+                    self.team_walls(complete, p0, p1, g_scale)
+                    self._team_predict(complete, p0, p1, dt)
+                error = self._team_measure(complete, p0, p1, delta)
+                iterations += 1
+                if not ((error > tol or iterations < it_min) and iterations < it_max):
+                    break
+        else:
+            while (error > tol or iterations < it_min) and iterations < it_max:
+                error = self._team_measure(complete, p0, p1, delta)
+                self.team_walls(complete, p0, p1, g_scale)
+                self._team_predict(complete, p0, p1, dt)
+                iterations += 1
+        shift_sq = 0.0
+        if ti.static(self.checks_shift):
+            team = self.team
+            for part in range(p0, p1):
+                lo, hi = share(part, team.size, self.n_fluid)
+                team.sums[part, SHIFT_SUMS] = self.max_shift_sq_pass(lo, hi)
+            team.barrier(complete)
+            shift_sq = team.largest(SHIFT_SUMS)
+        return iterations, error, shift_sq
+
+    @ti.func
+    def _team_predict(self, complete, p0, p1, dt):
+        for part in range(p0, p1):
+            lo, hi = share(part, self.team.size, self.n_fluid)
+            self.predict_pass(dt, lo, hi)
+        self.team.barrier(complete)
+
+    @ti.func
+    def _team_measure(self, complete, p0, p1, delta):
+        """``measure``: each share's sum and max, combined in share order by every member."""
+        team, k = self.team, DENSITY_ERROR_SUMS
+        for part in range(p0, p1):
+            lo, hi = share(part, team.size, self.n_fluid)
+            err = self.correct_pass(delta, lo, hi)
+            team.sums[part, k], team.sums[part, k + 1] = err[0], err[1]
+        team.barrier(complete)
+        return self.density_error(ti.Vector([team.total(k), team.largest(k + 1)]))
+
+    @ti.func
+    def _team_zero_pressure(self, complete, p0, p1):
+        for part in range(p0, p1):
+            lo, hi = share(part, self.team.size, self.n_fluid)
+            for i in range(lo, hi):
+                self.state.p[i] = 0.0
+        self.team.barrier(complete)

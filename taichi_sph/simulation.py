@@ -281,6 +281,7 @@ def _walk(sim) -> tuple[dict, dict]:
                 hasattr(v, "__dict__")
                 and type(v).__module__.startswith("taichi_sph")
                 and not dataclasses.is_dataclass(v)
+                and getattr(v, "in_checkpoints", True)  # (not the machinery of a run: team.Team)
             ):
                 queue.append((v, where))  # dataclasses are the scene's fixed parameters
     return fields, scalars

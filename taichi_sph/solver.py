@@ -23,6 +23,7 @@ from .grid_layout import list_slots
 from .odop import data_oriented
 from .particles import ParticleState
 from .smoothing import make_kernel
+from .team import INTEGRATE_SUMS, make_team, share
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
 
@@ -100,7 +101,9 @@ class Solver:
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
-        self._stats_out = np.zeros(7)  # written by the integrating kernel (cheaper than a returned vector)
+        self._stats_out = np.zeros(12)  # written by the integrating kernel (cheaper than a returned vector)
+        # the CPU's workers running a step together where every pass would run on one thread
+        self.team = make_team(self.grid) if self.iterates and self.skin == 0 else None
         boundary.bind(self)
 
     def neighbor_skin(self, scene) -> float:
@@ -145,6 +148,8 @@ class Solver:
             self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out, rebuild)
             if timed:
                 self._lap("grid, density, forces, integrate")
+        elif self.team is not None and not timed:
+            dt, retries = self.step_as_team(self.viscosity, self.boundary_viscosity, g_scale, dt)
         else:
             self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
             if timed:
@@ -160,11 +165,16 @@ class Solver:
             self._integrate_and_reduce(dt, out)
             if timed:
                 self._lap("integrate")
-        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = out.tolist()
+        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = out[:7].tolist()
         self.rebuild_due = self.skin == 0 or not moved_sq <= self.moved_limit_sq
         return StepStats(
             v_max, a_max, err_sum / max(self.n_fluid, 1), err_max, int(bad), int(outside), dt=dt, retries=retries
         )
+
+    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float) -> tuple:
+        """An iterating solver's whole step as one team kernel, lists rebuilt (see
+        team.py); out[:7] as ``integrate_pass`` writes them. Returns (dt taken, redos)."""
+        raise NotImplementedError
 
     def redo_at_half_dt(self, retries: int) -> bool:
         """Whether the pressure solve just done is thrown away and the step redone with
@@ -389,6 +399,56 @@ class Solver:
         """p_j / rho_j^2 of a fluid particle; PCISPH divides by rho0^2 instead."""
         return self.state.p[j] / (self.state.rho[j] * self.state.rho[j])
 
+    # --- the shared passes run by a team (team.py): each member its shares, then a
+    # barrier; member 0 alone where a pass must run on one thread --------------------
+    @ti.func
+    def team_lists_and_density(self, member, complete, p0, p1):
+        """``grid_pass``: the sort on member 0 (the ranks then do not depend on timing),
+        the rest in shares, the walls' lists sorted after the members appended to them."""
+        team, grid, s = self.team, self.grid, self.state
+        if member == 0:
+            grid.sort_pass(s.x, s.n, self.n_fluid)
+            grid.most[None] = 0
+        team.barrier(complete)
+        for part in range(p0, p1):
+            lo, hi = share(part, team.size, s.n)
+            grid.scatter_pass(s.x, lo, hi, self.n_fluid)
+        team.barrier(complete)
+        for part in range(p0, p1):
+            lo, hi = share(part, team.size, self.n_fluid)
+            ti.atomic_max(grid.most[None], grid.fill_pass(s.x, lo, hi, s.n, self.n_fluid, self._density_one))
+        team.barrier(complete)
+        n_static = grid.n_near_static[None]
+        for part in range(p0, p1):
+            lo, hi = share(part, team.size, n_static)
+            grid.order_static_lists(lo, hi)
+        team.barrier(complete)
+
+    @ti.func
+    def team_walls(self, complete, p0, p1, g_scale):
+        """``boundary.extrapolate_pass``."""
+        n_static = self.grid.n_near_static[None]
+        for part in range(p0, p1):
+            lo, hi = share(part, self.team.size, n_static)
+            self.boundary.extrapolate_span(g_scale, lo, hi)
+        self.team.barrier(complete)
+
+    @ti.func
+    def team_integrate(self, member, complete, p0, p1, dt, out: ti.template()):
+        """``integrate_pass``: each share's reduction, combined by member 0 in share order."""
+        team = self.team
+        for part in range(p0, p1):
+            lo, hi = share(part, team.size, self.n_fluid)
+            stats = self.integrate_span(dt, lo, hi)
+            for k in ti.static(range(7)):
+                team.sums[part, INTEGRATE_SUMS + k] = stats[k]
+        team.barrier(complete)
+        if member == 0:
+            k = INTEGRATE_SUMS
+            out[0], out[1] = ti.sqrt(team.largest(k)), ti.sqrt(team.largest(k + 1))
+            out[2], out[3], out[4] = team.total(k + 2), team.largest(k + 3), team.total(k + 4)
+            out[5], out[6] = team.total(k + 5), team.largest(k + 6)
+
     @ti.kernel
     def _integrate_and_reduce(self, dt: float, out: ti.types.ndarray()):
         self.integrate_pass(dt, out)
@@ -398,11 +458,20 @@ class Solver:
         """Symplectic Euler, v += dt a then x += dt v (K19 sec. 3.3), fused with the one
         reduction that feeds the time step and the health check, written to ``out``:
         v_max, a_max, sum and max of the compression, non-finite and outside counts."""
+        stats = self.integrate_span(dt, 0, self.n_fluid)
+        stats[0], stats[1] = ti.sqrt(stats[0]), ti.sqrt(stats[1])
+        for k in ti.static(range(7)):
+            out[k] = stats[k]
+
+    @ti.func
+    def integrate_span(self, dt, lo, hi):
+        """``integrate_pass`` for fluid particles lo..hi-1; returns the reduction with
+        v_max and a_max squared."""
         s = self.state
         v_max, a_max, err_sum, err_max, bad, outside, moved = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         margin = self.support
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             a = s.a[i] + self.a_p[i]
             v = s.v[i] + dt * a
             x, v = self.boundary.collide(s.x[i] + dt * v, v)
@@ -422,6 +491,4 @@ class Solver:
             for d in ti.static(range(self.dim)):
                 if not (-margin <= x[d] <= self.tank[d] + margin):
                     outside += 1.0
-        stats = ti.Vector([ti.sqrt(v_max), ti.sqrt(a_max), err_sum, err_max, bad, outside, moved])
-        for k in ti.static(range(7)):
-            out[k] = stats[k]
+        return ti.Vector([v_max, a_max, err_sum, err_max, bad, outside, moved])

@@ -24,6 +24,12 @@ PROBE_ITEMS = 4096  # items of the probe loop (8 ms a run on 2 cores), taken by 
 PROBE_WORK = 30_000  # dependent multiply-adds per item
 MAX_PROBE_RUNS = 8
 MIN_PROBE_NS = 2_000_000  # CPU time each worker takes in the probe runs, at least
+_pinned: list[int] = []  # the worker threads pinned by pin_cpu_workers
+
+
+def pinned_workers() -> int:
+    """How many worker threads ``pin_cpu_workers`` pinned (0: none), one per core."""
+    return len(_pinned)
 
 
 def _thread_cpu_ns() -> dict[int, int]:
@@ -79,4 +85,5 @@ def pin_cpu_workers() -> list[int]:
             except OSError:
                 pass
         return []
+    _pinned[:] = sorted(busy)
     return sorted(busy)

@@ -1,0 +1,170 @@
+"""A team: the CPU's worker threads running one kernel's passes together.
+
+Each top-level parallel loop of a CPU kernel wakes Taichi's thread pool: 40-60 us on the
+2-core test machine with the workers pinned (``threads``), 100-200 us unpinned, which is
+why WCSPH scenes under ``grid.SERIAL_PASSES_MAX`` particles run every pass on one thread.
+A team kernel is one parallel loop, ``for q in range(team.loop_items)``, whose items
+``team.member(q) >= 0`` are its members (see MEMBER_ITEMS). Each member takes its share
+of every pass, and the members meet at spin barriers between passes, so the pool is
+woken once a kernel instead of once a pass (a barrier costs 1-2 us). What must run on
+one thread (the counting sort, whose ranks would otherwise depend on timing) runs on
+member 0 while the others wait.
+
+Member 0 waits ``JOIN_SPINS`` rounds for the others. If one has not come (its core busy
+elsewhere), member 0 runs every share itself and the late member leaves at once. The
+shares are the same either way, and every sum over particles is taken per share and
+added in share order, so a solo run gives the team's run bit for bit.
+
+Taichi's CFG optimisation (store-to-load forwarding and dead stores over the whole
+kernel) took most of the compile time of a kernel this size: the 2D PCISPH team step
+compiled in 11.5 s with it and 2.8-3.1 s without, and ran as fast (2.24 / 2.30 ms per
+step). It is also the pass that reasons as if one thread ran the kernel, so team kernels
+are compiled without it (``compiled_plainly``).
+"""
+
+import contextlib
+
+import taichi as ti
+
+from .odop import data_oriented
+
+JOIN_SPINS = 20_000  # rounds member 0 waits for the rest (about 0.5 ms; they come in 25-110 us)
+# Items of the team loop per member, of which only the first works. Taichi's pool runs a
+# loop of a few hundred items on one thread, one item after the other (2 x 256 did, 2 x 1024
+# did not, measured), which would leave member 0 waiting for a member that comes only
+# after it.
+MEMBER_ITEMS = 4096
+SUMS = 16  # partial sums per share: each reduction of a step has its own slots, so a
+# member that runs ahead into the next reduction never overwrites a sum still being read
+DENSITY_ERROR_SUMS = 0  # PCISPH's loop: sum and max of the compression
+SHIFT_SUMS = 2  # PCISPH: the largest |x* - x|^2
+INTEGRATE_SUMS = 3  # the integration's 7
+MAX_SIZE = 4  # members at most: more cores than this do not pay at the sizes teams run
+
+
+@contextlib.contextmanager
+def compiled_plainly():
+    """Kernels first called inside compile without Taichi's CFG optimisation (see the
+    module docstring); kernels compiled before are not affected."""
+    cfg = ti.lang.impl.current_cfg()
+    keep, cfg.cfg_optimization = cfg.cfg_optimization, False
+    try:
+        yield
+    finally:
+        cfg.cfg_optimization = keep
+
+
+def make_team(grid):
+    """A team of the pinned CPU workers (``threads``), at most MAX_SIZE, for a grid on the
+    CPU; None where fewer than two are pinned (or on a GPU)."""
+    from .threads import pinned_workers
+
+    size = min(pinned_workers(), MAX_SIZE)
+    return Team(size) if grid.on_cpu and size >= 2 else None
+
+
+@ti.func
+def share(part, parts, n):
+    """The part-th of ``parts`` near-equal pieces of range(n): (first, end)."""
+    return part * n // parts, (part + 1) * n // parts
+
+
+@ti.func
+def _read(field: ti.template()):
+    return ti.atomic_add(field[None], 0)  # an atomic read: the spin sees the others' writes
+
+
+@data_oriented
+class Team:
+    in_checkpoints = False  # how a step runs, not what it reads: a run may resume on any machine
+
+    def __init__(self, size: int):
+        assert size >= 2
+        self.size = size
+        self.run_solo = False  # member 0 runs every launch alone (the same run: tests)
+        self.joined = ti.field(ti.i32, ())  # members other than 0 checked in to this launch
+        self.verdict = ti.field(ti.i32, ())  # 2 launch + 1: the team works; + 2: member 0 alone
+        self.arrived = ti.field(ti.i32, ())  # members at the current barrier
+        self.generation = ti.field(ti.i32, ())  # barriers passed
+        self.sums = ti.field(float, (size, SUMS))  # per share: the partial sums of the last reduction
+        self.launches = 0  # team kernels launched (the join protocol counts them)
+        self.formed = ti.field(ti.i32, ())  # of them run by the whole team, not by member 0 alone
+
+    @property
+    def loop_items(self) -> int:
+        return self.size * MEMBER_ITEMS
+
+    @ti.func
+    def member(self, q):
+        """The member that item q of the team loop is, or -1."""
+        return ti.select(q % MEMBER_ITEMS == 0, q // MEMBER_ITEMS, -1)
+
+    def next_launch(self) -> int:
+        """The id a team kernel takes as its ``launch`` argument."""
+        self.launches += 1
+        return self.launches - 1
+
+    @ti.func
+    def join(self, member, launch, force_solo):
+        """(whether this member works, whether the whole team works). Member 0 waits
+        for the others to check in, then posts the verdict for this launch: team, or
+        solo where one has not come within ``JOIN_SPINS`` (or ``force_solo``). The others
+        wait for the verdict; turned away, a member takes its check-in back, so
+        ``joined`` is 0 again when the launch ends."""
+        works, complete = True, True
+        team_verdict = 2 * launch + 1
+        if member == 0:
+            spins = 0
+            while _read(self.joined) < self.size - 1 and spins < JOIN_SPINS and not force_solo:
+                spins += 1
+            complete = _read(self.joined) == self.size - 1 and not force_solo
+            if complete:
+                ti.atomic_sub(self.joined[None], self.size - 1)  # all are in: none checks in again
+                ti.atomic_max(self.verdict[None], team_verdict)
+                self.formed[None] += 1
+            else:
+                ti.atomic_max(self.verdict[None], team_verdict + 1)
+        else:
+            ti.atomic_add(self.joined[None], 1)
+            while _read(self.verdict) < team_verdict:
+                pass
+            complete = _read(self.verdict) == team_verdict
+            works = complete
+            if not complete:
+                ti.atomic_sub(self.joined[None], 1)
+        return works, complete
+
+    @ti.func
+    def barrier(self, complete):
+        """Wait until every member has arrived (a no-op for a solo run)."""
+        if complete:
+            gen = _read(self.generation)
+            if ti.atomic_add(self.arrived[None], 1) == self.size - 1:
+                ti.atomic_sub(self.arrived[None], self.size)
+                ti.atomic_add(self.generation[None], 1)
+            else:
+                while _read(self.generation) == gen:
+                    pass
+
+    @ti.func
+    def parts(self, member, complete):
+        """The shares this member takes: its own, or all of them in a solo run."""
+        p0, p1 = member, member + 1
+        if not complete:
+            p0, p1 = 0, self.size
+        return p0, p1
+
+    @ti.func
+    def total(self, k):
+        """sum over shares of sums[:, k], in share order."""
+        acc = 0.0
+        for part in range(self.size):
+            acc += self.sums[part, k]
+        return acc
+
+    @ti.func
+    def largest(self, k):
+        acc = self.sums[0, k]
+        for part in range(1, self.size):
+            acc = ti.max(acc, self.sums[part, k])
+        return acc
