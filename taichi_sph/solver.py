@@ -102,7 +102,7 @@ class Solver:
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
         self._stats_out = np.zeros(12)  # written by the integrating kernel (cheaper than a returned vector)
-        # the CPU's workers running a step together where every pass would run on one thread
+        # the pinned CPU workers running an iterating solver's whole step together (team.py)
         self.team = make_team(self.grid) if self.iterates and self.skin == 0 else None
         boundary.bind(self)
 
@@ -128,7 +128,8 @@ class Solver:
     # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
     # top-level parallel loop costs a thread-pool wake-up (see grid.SERIAL_PASSES_MAX).
     # So passes are ti.funcs with one top-level loop each, composed into few kernels: a
-    # WCSPH step is one launch, PCISPH two plus one per iteration.
+    # WCSPH step is one launch, PCISPH two plus one per iteration (one, on the CPU with a
+    # team of pinned workers: team.py).
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt, or by a fraction of it where ``redo_at_half_dt``
         says so; the returned stats hold the dt taken."""
