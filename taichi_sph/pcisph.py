@@ -146,8 +146,13 @@ class PCISPH(Solver):
 
     @ti.kernel
     def _zero_pressure(self):
+        self.zero_pressure_pass(0, self.n_fluid)
+
+    @ti.func
+    def zero_pressure_pass(self, lo, hi):
+        """Fluid pressure 0 for particles lo..hi-1 (a redo's start with the warm start)."""
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             self.state.p[i] = 0.0
 
     @ti.func
@@ -415,6 +420,5 @@ class PCISPH(Solver):
     def _team_zero_pressure(self, complete, p0, p1):
         for part in range(p0, p1):
             lo, hi = share(part, self.team.size, self.n_fluid)
-            for i in range(lo, hi):
-                self.state.p[i] = 0.0
+            self.zero_pressure_pass(lo, hi)
         self.team.barrier(complete)
