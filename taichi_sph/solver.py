@@ -149,8 +149,10 @@ class Solver:
             self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out, rebuild)
             if timed:
                 self._lap("grid, density, forces, integrate")
-        elif self.team is not None and not timed:
+        elif self.team is not None:  # (timed too: the perf bench times the step that runs)
             dt, retries = self.step_as_team(self.viscosity, self.boundary_viscosity, g_scale, dt)
+            if timed:
+                self._lap("the whole step (one team kernel)")
         else:
             self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
             if timed:
