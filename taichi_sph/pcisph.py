@@ -102,10 +102,10 @@ class PCISPH(Solver):
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
 
-    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float) -> tuple:
-        """The whole step as one team kernel (team.py): lists, forces, the loop, its redos
-        at half dt (``redo_at_half_dt``'s rule; the lists are not rebuilt, x has not
-        moved) and the integration."""
+    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
+        """The whole step as one team kernel (team.py): lists (rebuilt every step: no
+        skin), forces, the loop, its redos at half dt (``redo_at_half_dt``'s rule; the
+        lists are not rebuilt, x has not moved) and the integration."""
         p = self.params
         tol = p.tolerance / 100.0
         out = self._stats_out
@@ -327,39 +327,37 @@ class PCISPH(Solver):
         """``step_as_team``: out[0:7] as ``integrate_pass`` writes them; out[7:12] = the
         last solve's iterations, error and largest |x* - x|^2, the redos, and the
         iterations of the solves redone."""
-        team = self.team
-        for q in range(team.loop_items):
-            member = team.member(q)
-            if member >= 0:
-                works, complete = team.join(member, launch, solo)
-                if works:
-                    p0, p1 = team.parts(member, complete)
-                    self.team_lists_and_density(member, complete, p0, p1)
-                    dt_try, delta_try = dt, delta
-                    retries, redone = 0, 0
-                    iterations, error, shift_sq = 0, 0.0, 0.0
-                    while True:  # each pass inlined once: the kernel compiles in a third of the time
-                        if retries > 0:  # a redo: fluid pressure 0, as redo_at_half_dt sets it
-                            self._team_zero_pressure(complete, p0, p1)
-                        if ti.static(self.warm):
-                            self.team_walls(complete, p0, p1, g_scale)
-                        # (a redo computes the non-pressure acceleration again: x and v are as they were)
-                        self._team_first_prediction(complete, p0, p1, nu, nu_b, g_scale, dt_try)
-                        iterations, error, shift_sq = self._team_solve(
-                            complete, p0, p1, delta_try, dt_try, g_scale, tol, it_min, it_max
-                        )
-                        done = error <= tol
-                        if ti.static(self.checks_shift):
-                            done = done and not shift_sq > self.max_shift_sq
-                        if done or retries >= self.max_retries:
-                            break
-                        retries += 1
-                        redone += iterations
-                        dt_try *= 0.5
-                        delta_try *= 4.0  # delta ~ 1 / dt^2 (eq. 8)
-                    self.team_integrate(member, complete, p0, p1, dt_try, out)
-                    if member == 0:
-                        out[7], out[8], out[9], out[10], out[11] = iterations, error, shift_sq, retries, redone
+        self.team.run(launch, solo, self._team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max), out)
+
+    @ti.func
+    def _team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
+        nu, nu_b, g_scale, dt, delta, tol, it_min, it_max = args
+        self.team_lists_and_density(member, complete, p0, p1)
+        dt_try, delta_try = dt, delta
+        retries, redone = 0, 0
+        iterations, error, shift_sq = 0, 0.0, 0.0
+        while True:  # each pass inlined once: the kernel compiles in a third of the time
+            if retries > 0:  # a redo: fluid pressure 0, as redo_at_half_dt sets it
+                self._team_zero_pressure(complete, p0, p1)
+            if ti.static(self.warm):
+                self.team_walls(complete, p0, p1, g_scale)
+            # (a redo computes the non-pressure acceleration again: x and v are as they were)
+            self._team_first_prediction(complete, p0, p1, nu, nu_b, g_scale, dt_try)
+            iterations, error, shift_sq = self._team_solve(
+                complete, p0, p1, delta_try, dt_try, g_scale, tol, it_min, it_max
+            )
+            done = error <= tol
+            if ti.static(self.checks_shift):
+                done = done and not shift_sq > self.max_shift_sq
+            if done or retries >= self.max_retries:
+                break
+            retries += 1
+            redone += iterations
+            dt_try *= 0.5
+            delta_try *= 4.0  # delta ~ 1 / dt^2 (eq. 8)
+        self.team_integrate(member, complete, p0, p1, dt_try, out)
+        if member == 0:
+            out[7], out[8], out[9], out[10], out[11] = iterations, error, shift_sq, retries, redone
 
     @ti.func
     def _team_first_prediction(self, complete, p0, p1, nu, nu_b, g_scale, dt):

@@ -102,8 +102,8 @@ class Solver:
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
         self._stats_out = np.zeros(12)  # written by the integrating kernel (cheaper than a returned vector)
-        # the pinned CPU workers running an iterating solver's whole step together (team.py)
-        self.team = make_team(self.grid) if self.iterates and self.skin == 0 else None
+        # the pinned CPU workers running the whole step together (team.py)
+        self.team = make_team(self.grid)
         boundary.bind(self)
 
     def neighbor_skin(self, scene) -> float:
@@ -122,14 +122,17 @@ class Solver:
         if self.skin > 0 and not self.iterates:
             # compile the step that keeps the lists now, not inside a timed step: with
             # dt = 0 it moves nothing, and what it writes every step recomputes first
-            self._whole_step(self.viscosity, self.boundary_viscosity, 0.0, 0.0, self._stats_out, False)
+            if self.team is not None:
+                self.step_as_team(self.viscosity, self.boundary_viscosity, 0.0, 0.0, False)
+            else:
+                self._whole_step(self.viscosity, self.boundary_viscosity, 0.0, 0.0, self._stats_out, False)
 
     # --- the step -------------------------------------------------------------
     # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
     # top-level parallel loop costs a thread-pool wake-up (see grid.SERIAL_PASSES_MAX).
     # So passes are ti.funcs with one top-level loop each, composed into few kernels: a
-    # WCSPH step is one launch, PCISPH two plus one per iteration (one, on the CPU with a
-    # team of pinned workers: team.py).
+    # WCSPH step is one launch, PCISPH two plus one per iteration. On the CPU with two or
+    # more pinned workers, every step is one team kernel instead (team.py).
     def step(self, dt: float, t: float = 0.0) -> StepStats:
         """Advance from time t by dt, or by a fraction of it where ``redo_at_half_dt``
         says so; the returned stats hold the dt taken."""
@@ -145,14 +148,14 @@ class Solver:
                 self._reorder(0, self.n_fluid)
         out = self._stats_out
         retries = 0
-        if not self.iterates:
+        if self.team is not None:  # (timed too: the perf bench times the step that runs)
+            dt, retries = self.step_as_team(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
+            if timed:
+                self._lap("the whole step (one team kernel)")
+        elif not self.iterates:
             self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out, rebuild)
             if timed:
                 self._lap("grid, density, forces, integrate")
-        elif self.team is not None:  # (timed too: the perf bench times the step that runs)
-            dt, retries = self.step_as_team(self.viscosity, self.boundary_viscosity, g_scale, dt)
-            if timed:
-                self._lap("the whole step (one team kernel)")
         else:
             self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
             if timed:
@@ -174,9 +177,9 @@ class Solver:
             v_max, a_max, err_sum / max(self.n_fluid, 1), err_max, int(bad), int(outside), dt=dt, retries=retries
         )
 
-    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float) -> tuple:
-        """An iterating solver's whole step as one team kernel, lists rebuilt (see
-        team.py); out[:7] as ``integrate_pass`` writes them. Returns (dt taken, redos)."""
+    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
+        """The whole step as one team kernel (team.py), the lists rebuilt or kept;
+        out[:7] as ``integrate_pass`` writes them. Returns (dt taken, redos)."""
         raise NotImplementedError
 
     def redo_at_half_dt(self, retries: int) -> bool:
@@ -268,8 +271,13 @@ class Solver:
 
     @ti.func
     def density_pass(self):
+        self.density_span(0, self.n_fluid)
+
+    @ti.func
+    def density_span(self, lo, hi):
+        """``density_pass`` for fluid particles lo..hi-1 (the lists kept)."""
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             self._density_one(i)
 
     @ti.func
@@ -426,6 +434,14 @@ class Solver:
             lo, hi = share(part, team.size, n_static)
             grid.order_static_lists(lo, hi)
         team.barrier(complete)
+
+    @ti.func
+    def team_density(self, complete, p0, p1):
+        """``density_pass``: the lists kept."""
+        for part in range(p0, p1):
+            lo, hi = share(part, self.team.size, self.n_fluid)
+            self.density_span(lo, hi)
+        self.team.barrier(complete)
 
     @ti.func
     def team_walls(self, complete, p0, p1, g_scale):

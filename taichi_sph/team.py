@@ -3,8 +3,9 @@
 Each top-level parallel loop of a CPU kernel wakes Taichi's thread pool: 40-60 us on the
 2-core test machine with the workers pinned (``threads``), 100-200 us unpinned, which is
 why WCSPH scenes under ``grid.SERIAL_PASSES_MAX`` particles run every pass on one thread.
-A team kernel is one parallel loop, ``for q in range(team.loop_items)``, whose items
-``team.member(q) >= 0`` are its members (see MEMBER_ITEMS). Each member takes its share
+A team kernel is one parallel loop (``run``), ``for q in range(team.loop_items)``, whose
+items ``team.member(q) >= 0`` are its members (see MEMBER_ITEMS). Both solvers' CPU steps
+are team kernels: the same loop with each solver's body. Each member takes its share
 of every pass, and the members meet at spin barriers between passes, so the pool is
 woken once a kernel instead of once a pass (a barrier costs 1-2 us). What must run on
 one thread (the counting sort, whose ranks would otherwise depend on timing) runs on
@@ -103,6 +104,20 @@ class Team:
         """The id a team kernel takes as its ``launch`` argument."""
         self.launches += 1
         return self.launches - 1
+
+    @ti.func
+    def run(self, launch, solo, body: ti.template(), args: ti.template(), out: ti.template()):
+        """A team kernel's one parallel loop (its only statement): each member joins the
+        launch (``join``), then runs ``body(member, complete, p0, p1, args, out)`` on its
+        shares; ``args`` is a tuple of the kernel's scalar arguments (read by index: an
+        unpacked tuple would copy a static one into a variable), ``out`` its ndarray."""
+        for q in range(self.loop_items):
+            member = self.member(q)
+            if member >= 0:
+                works, complete = self.join(member, launch, solo)
+                if works:
+                    p0, p1 = self.parts(member, complete)
+                    body(member, complete, p0, p1, args, out)
 
     @ti.func
     def join(self, member, launch, force_solo):

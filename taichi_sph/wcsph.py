@@ -10,6 +10,7 @@ import taichi as ti
 
 from .odop import data_oriented
 from .solver import Solver
+from .team import compiled_plainly, share
 
 
 @ti.func
@@ -52,11 +53,52 @@ class WCSPH(Solver):
     def forces_pass(self, nu, nu_b, g_scale, dt):
         """Wall pressure, then one loop: non-pressure and pressure acceleration of each
         fluid particle (both read only what the density pass and the walls wrote)."""
-        s = self.state
         self.boundary.extrapolate_pass(g_scale)
+        self.forces_span(nu, nu_b, g_scale, 0, self.n_fluid)
+
+    @ti.func
+    def forces_span(self, nu, nu_b, g_scale, lo, hi):
+        """``forces_pass``'s loop, for fluid particles lo..hi-1."""
+        s = self.state
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
+        for i in range(lo, hi):
             s.a[i], self.a_p[i] = self.forces_at(i, nu, nu_b, g_scale)
+
+    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
+        """The whole step as one team kernel (team.py): lists rebuilt (the skin used up)
+        or kept, density and pressure, walls, forces, the integration."""
+        launch = self.team.next_launch()
+        with compiled_plainly():
+            self._team_step(nu, nu_b, g_scale, dt, launch, self.team.run_solo, self._stats_out, rebuild)
+        return dt, 0
+
+    @ti.kernel
+    def _team_step(
+        self,
+        nu: float,
+        nu_b: float,
+        g_scale: float,
+        dt: float,
+        launch: ti.i32,
+        solo: ti.i32,
+        out: ti.types.ndarray(),
+        rebuild: ti.template(),
+    ):
+        self.team.run(launch, solo, self._team_body, (nu, nu_b, g_scale, dt, rebuild), out)
+
+    @ti.func
+    def _team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
+        nu, nu_b, g_scale, dt = args[0], args[1], args[2], args[3]
+        if ti.static(args[4]):  # the lists rebuilt
+            self.team_lists_and_density(member, complete, p0, p1)
+        else:
+            self.team_density(complete, p0, p1)
+        self.team_walls(complete, p0, p1, g_scale)
+        for part in range(p0, p1):
+            lo, hi = share(part, self.team.size, self.n_fluid)
+            self.forces_span(nu, nu_b, g_scale, lo, hi)
+        self.team.barrier(complete)
+        self.team_integrate(member, complete, p0, p1, dt, out)
 
     @ti.func
     def pressure_pass(self, dt, g_scale):
