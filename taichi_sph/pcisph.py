@@ -35,7 +35,7 @@ import taichi as ti
 from .odop import data_oriented
 from .smoothing import lattice_sums
 from .solver import Solver
-from .team import DENSITY_ERROR_SUMS, SHIFT_SUMS, compiled_plainly, share
+from .team import DENSITY_ERROR_SUMS, SHIFT_SUMS, share
 
 
 @data_oriented
@@ -102,30 +102,20 @@ class PCISPH(Solver):
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
 
-    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
-        """The whole step as one team kernel (team.py): lists (rebuilt every step: no
-        skin), forces, the loop, its redos at half dt (``redo_at_half_dt``'s rule; the
-        lists are not rebuilt, x has not moved) and the integration."""
+    def team_loop_args(self, dt: float) -> tuple:
+        """The team step runs the whole step (team.py): lists (rebuilt every step: no
+        skin), forces, the loop with these (delta, tolerance, min and max iterations),
+        its redos at half dt (``redo_at_half_dt``'s rule; the lists are not rebuilt, x
+        has not moved) and the integration."""
         p = self.params
-        tol = p.tolerance / 100.0
+        return self.delta(dt), p.tolerance / 100.0, p.min_iterations, p.max_iterations
+
+    def after_team_step(self, dt: float) -> tuple:
+        """The loop's outcome from out[7:12] = the last solve's iterations, error and
+        largest |x* - x|^2, the redos, and the iterations of the solves redone."""
         out = self._stats_out
-        launch = self.team.next_launch()
-        with compiled_plainly():
-            self._team_step(
-                nu,
-                nu_b,
-                g_scale,
-                dt,
-                self.delta(dt),
-                tol,
-                p.min_iterations,
-                p.max_iterations,
-                launch,
-                self.team.run_solo,
-                out,
-            )
         self.last_iterations, self.last_error, self.last_shift_sq = int(out[7]), float(out[8]), float(out[9])
-        self.last_converged = self.last_error <= tol
+        self.last_converged = self.last_error <= self.params.tolerance / 100.0
         retries, self.redone_iterations = int(out[10]), int(out[11])
         return dt * 0.5**retries, retries
 
@@ -309,29 +299,10 @@ class PCISPH(Solver):
         return ti.Vector([err_sum, err_max])
 
     # --- the step run by a team (team.py, Solver.team_*) ------------------------
-    @ti.kernel
-    def _team_step(
-        self,
-        nu: float,
-        nu_b: float,
-        g_scale: float,
-        dt: float,
-        delta: float,
-        tol: float,
-        it_min: ti.i32,
-        it_max: ti.i32,
-        launch: ti.i32,
-        solo: ti.i32,
-        out: ti.types.ndarray(),
-    ):
-        """``step_as_team``: out[0:7] as ``integrate_pass`` writes them; out[7:12] = the
-        last solve's iterations, error and largest |x* - x|^2, the redos, and the
-        iterations of the solves redone."""
-        self.team.run(launch, solo, self._team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max), out)
-
     @ti.func
-    def _team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
-        nu, nu_b, g_scale, dt, delta, tol, it_min, it_max = args
+    def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
+        nu, nu_b, g_scale, dt = args[0], args[1], args[2], args[3]
+        delta, tol, it_min, it_max = args[4], args[5], args[6], args[7]  # (args[8], rebuild: always, no skin)
         self.team_lists_and_density(member, complete, p0, p1)
         dt_try, delta_try = dt, delta
         retries, redone = 0, 0

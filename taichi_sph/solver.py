@@ -23,7 +23,7 @@ from .grid_layout import list_slots
 from .odop import data_oriented
 from .particles import ParticleState
 from .smoothing import make_kernel
-from .team import INTEGRATE_SUMS, make_team, share
+from .team import INTEGRATE_SUMS, compiled_plainly, make_team, share
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
 
@@ -180,6 +180,44 @@ class Solver:
     def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
         """The whole step as one team kernel (team.py), the lists rebuilt or kept;
         out[:7] as ``integrate_pass`` writes them. Returns (dt taken, redos)."""
+        launch = self.team.next_launch()
+        loop = self.team_loop_args(dt)
+        with compiled_plainly():
+            self._team_step(nu, nu_b, g_scale, dt, *loop, launch, self.team.run_solo, self._stats_out, rebuild)
+        return self.after_team_step(dt)
+
+    def team_loop_args(self, dt: float) -> tuple:
+        """An iterating solver's loop arguments to the team step: (delta, tolerance, min
+        and max iterations)."""
+        return 0.0, 0.0, 0, 0
+
+    def after_team_step(self, dt: float) -> tuple:
+        """(dt taken, redos) after a team step."""
+        return dt, 0
+
+    @ti.kernel
+    def _team_step(
+        self,
+        nu: float,
+        nu_b: float,
+        g_scale: float,
+        dt: float,
+        delta: float,
+        tol: float,
+        it_min: ti.i32,
+        it_max: ti.i32,
+        launch: ti.i32,
+        solo: ti.i32,
+        out: ti.types.ndarray(),
+        rebuild: ti.template(),
+    ):
+        """Each member runs the solver's ``team_body`` with args = (nu, nu_b, g_scale, dt,
+        delta, tol, it_min, it_max, rebuild)."""
+        self.team.run(launch, solo, self.team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max, rebuild), out)
+
+    @ti.func
+    def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
+        """One member's part of the team step (``_team_step``)."""
         raise NotImplementedError
 
     def redo_at_half_dt(self, retries: int) -> bool:

@@ -10,7 +10,7 @@ import taichi as ti
 
 from .odop import data_oriented
 from .solver import Solver
-from .team import compiled_plainly, share
+from .team import share
 
 
 @ti.func
@@ -64,32 +64,12 @@ class WCSPH(Solver):
         for i in range(lo, hi):
             s.a[i], self.a_p[i] = self.forces_at(i, nu, nu_b, g_scale)
 
-    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
-        """The whole step as one team kernel (team.py): lists rebuilt (the skin used up)
-        or kept, density and pressure, walls, forces, the integration."""
-        launch = self.team.next_launch()
-        with compiled_plainly():
-            self._team_step(nu, nu_b, g_scale, dt, launch, self.team.run_solo, self._stats_out, rebuild)
-        return dt, 0
-
-    @ti.kernel
-    def _team_step(
-        self,
-        nu: float,
-        nu_b: float,
-        g_scale: float,
-        dt: float,
-        launch: ti.i32,
-        solo: ti.i32,
-        out: ti.types.ndarray(),
-        rebuild: ti.template(),
-    ):
-        self.team.run(launch, solo, self._team_body, (nu, nu_b, g_scale, dt, rebuild), out)
-
     @ti.func
-    def _team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
+    def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
+        """The team step (team.py): lists rebuilt (the skin used up) or kept, density
+        and pressure, walls, forces, the integration."""
         nu, nu_b, g_scale, dt = args[0], args[1], args[2], args[3]
-        if ti.static(args[4]):  # the lists rebuilt
+        if ti.static(args[8]):  # the lists rebuilt
             self.team_lists_and_density(member, complete, p0, p1)
         else:
             self.team_density(complete, p0, p1)
