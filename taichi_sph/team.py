@@ -2,7 +2,8 @@
 
 Each top-level parallel loop of a CPU kernel wakes Taichi's thread pool: 40-60 us on the
 2-core test machine with the workers pinned (``threads``), 100-200 us unpinned, which is
-why WCSPH scenes under ``grid.SERIAL_PASSES_MAX`` particles run every pass on one thread.
+why scenes under ``grid.SERIAL_PASSES_MAX`` particles run every pass on one thread where
+no team is formed.
 A team kernel is one parallel loop (``run``), ``for q in range(team.loop_items)``, whose
 items ``team.member(q) >= 0`` are its members (see MEMBER_ITEMS). Both solvers' CPU steps
 are team kernels: the same loop with each solver's body. Each member takes its share
