@@ -309,7 +309,7 @@ class PCISPH(Solver):
         iterations, error, shift_sq = 0, 0.0, 0.0
         while True:  # each pass inlined once: the kernel compiles in a third of the time
             if retries > 0:  # a redo: fluid pressure 0, as redo_at_half_dt sets it
-                self._team_zero_pressure(complete, p0, p1)
+                self.team.each_share(complete, p0, p1, self.n_fluid, self.zero_pressure_pass)
             if ti.static(self.warm):
                 self.team_walls(complete, p0, p1, g_scale)
             # (a redo computes the non-pressure acceleration again: x and v are as they were)
@@ -384,10 +384,3 @@ class PCISPH(Solver):
             team.sums[part, k], team.sums[part, k + 1] = err[0], err[1]
         team.barrier(complete)
         return self.density_error(ti.Vector([team.total(k), team.largest(k + 1)]))
-
-    @ti.func
-    def _team_zero_pressure(self, complete, p0, p1):
-        for part in range(p0, p1):
-            lo, hi = share(part, self.team.size, self.n_fluid)
-            self.zero_pressure_pass(lo, hi)
-        self.team.barrier(complete)

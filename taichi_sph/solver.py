@@ -476,10 +476,7 @@ class Solver:
     @ti.func
     def team_density(self, complete, p0, p1):
         """``density_pass``: the lists kept."""
-        for part in range(p0, p1):
-            lo, hi = share(part, self.team.size, self.n_fluid)
-            self.density_span(lo, hi)
-        self.team.barrier(complete)
+        self.team.each_share(complete, p0, p1, self.n_fluid, self.density_span)
 
     @ti.func
     def team_walls(self, complete, p0, p1, g_scale):

@@ -151,6 +151,14 @@ class Team:
         return works, complete
 
     @ti.func
+    def each_share(self, complete, p0, p1, n, span: ti.template()):
+        """``span(lo, hi)`` over this member's shares of range(n), then a barrier."""
+        for part in range(p0, p1):
+            lo, hi = share(part, self.size, n)
+            span(lo, hi)
+        self.barrier(complete)
+
+    @ti.func
     def barrier(self, complete):
         """Wait until every member has arrived (a no-op for a solo run)."""
         if complete:
