@@ -45,9 +45,10 @@ from .odop import data_oriented
 
 HASH_PRIMES = (73856093, 19349663, 83492791)
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
-# Particles up to which the CPU runs every per-particle pass on one thread. A parallel
-# loop costs 60-110 us of thread-pool wake-up on the 2-core test machine whatever its
-# length (15 us serial, measured); a step has about ten of them.
+# Particles up to which the CPU runs every per-particle pass on one thread where the step
+# is not a team kernel (team.py: unpinned or single-core). A parallel loop costs 60-110 us
+# of thread-pool wake-up on the 2-core test machine whatever its length (15 us serial,
+# measured); a step has about ten of them.
 SERIAL_PASSES_MAX = 12_000
 LIST_PAD = 8  # f32 lanes of the CPU's AVX2 vectors, the width LLVM gives the list loops
 
