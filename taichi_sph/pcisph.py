@@ -69,6 +69,17 @@ class PCISPH(Solver):
         self.last_error = 0.0
         self.last_converged = True
 
+    def step_cap(self, scene) -> float:
+        """``time.dt_max``, and with ``acoustic_cfl`` > 0 (default 2) at most acoustic_cfl
+        h / c0. The loop's pressure falls short of the hydrostatic field once dt / h
+        passes a bound (still water, 2D, r = 5, 10 and 11.4 mm: dt / h sets the error,
+        not dt alone), and the compression a step must undo grows as g H (dt / h)^2:
+        c0 = 10 sqrt(2 g H) carries the column's height H."""
+        cap = scene.time.dt_max
+        if scene.pcisph.acoustic_cfl > 0:
+            cap = min(cap, scene.pcisph.acoustic_cfl * self.h_s / self.c)
+        return cap
+
     def prepare(self) -> None:
         super().prepare()
         self.x_pred.copy_from(self.state.x)  # walls (and the ghost) never move: their predicted positions hold

@@ -116,6 +116,12 @@ class PCISPH:
     # Algorithm 1, one more pressure force after the last measured error (unchecked; it
     # once blew up the 2D dam break at the corner impact, t = 0.53 s; see the README)
     final_check: bool = True
+    # PCISPH's step is also capped at acoustic_cfl h / c0, c0 the scene's reference speed
+    # of sound (``wcsph.speed_of_sound``: 10 sqrt(2 g H) by default), so the cap shrinks
+    # with the particle size. The loop restarts from p = 0 each step and stops at the
+    # tolerance, which leaves the pressure short once dt / h grows: still water within
+    # 2 % up to 2.2, -4.5 % at 2.35, -12 % at 3.1 (see the README). 0 = off (dt_max only)
+    acoustic_cfl: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -190,6 +196,7 @@ NON_NEGATIVE = {
     ("wcsph", "neighbor_skin"),
     ("pcisph", "warm_start"),
     ("pcisph", "max_shift"),
+    ("pcisph", "acoustic_cfl"),
 }
 
 

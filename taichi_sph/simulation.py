@@ -235,6 +235,7 @@ class Simulation:
             "particle_steps_per_s": timed_steps * s.n_fluid / timed_s if timed_s > 0 else 0.0,
             "dt_min": m.dt_min if m.steps else 0.0,
             "dt_max": m.dt_max,
+            "dt_cap": self.solver.dt_cap,  # s, the adaptive step's cap (time.dt_max, pcisph.acoustic_cfl)
             "dt_mean": m.dt_sum / steps,
             "density_error_avg_pct": 100.0 * m.err_avg_sum / steps,
             "density_error_max_pct": 100.0 * m.err_max,

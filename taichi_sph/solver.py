@@ -68,6 +68,7 @@ class Solver:
         self.h_s = 0.5 * self.support  # smoothing length (Monaghan's h)
         self.volume0 = (2.0 * self.radius) ** self.dim  # m^dim, V0 = (2r)^dim
         self.c = scene.speed_of_sound
+        self.dt_cap = self.step_cap(scene)  # s, the adaptive step's cap
         self.W = make_kernel(scene.physics.kernel, self.support, self.dim)
         self.h2 = self.support * self.support
         # Verlet lists: neighbours within (1 + skin) support are listed; the lists hold
@@ -105,6 +106,10 @@ class Solver:
         # the pinned CPU workers running the whole step together (team.py)
         self.team = make_team(self.grid)
         boundary.bind(self)
+
+    def step_cap(self, scene) -> float:
+        """s, the cap of the adaptive step: ``time.dt_max``."""
+        return scene.time.dt_max
 
     def neighbor_skin(self, scene) -> float:
         """Skin of the neighbour lists as a fraction of the support (0: rebuilt every step)."""
@@ -288,12 +293,13 @@ class Solver:
         return 0.5 * (math.sin((t / t_ramp - 0.5) * math.pi) + 1.0)
 
     def time_step(self, v_max: float, a_max: float) -> float:
-        """dt = cfl * min(h/(c + v_max), sqrt(h/a_max), h^2/nu), capped at dt_max."""
+        """dt = cfl * min(h/(c + v_max), sqrt(h/a_max), h^2/nu), capped at dt_max
+        (``step_cap``)."""
         t = self.scene.time
         if t.dt > 0:
             return t.dt
         c = self.c if self.uses_sound_speed else 0.0
-        bounds = [t.dt_max / t.cfl]
+        bounds = [self.dt_cap / t.cfl]
         if c + v_max > 0:
             bounds.append(self.h_s / (c + v_max))
         if a_max > 0:

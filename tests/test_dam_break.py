@@ -11,9 +11,12 @@ A = 0.5  # m, column width
 G = 9.81
 
 
+WCSPH_S = 0.1  # s simulated by the WCSPH run
+
+
 @pytest.fixture(scope="module")
 def wcsph_run():
-    return run_scene("dam_break_2d", "wcsph", 0.1)
+    return run_scene("dam_break_2d", "wcsph", WCSPH_S)
 
 
 PAST_IMPACT_S = 0.6  # the surge hits the far wall at ~0.45 s; Algorithm 1's order blew up at 0.53 s
@@ -22,13 +25,17 @@ PAST_IMPACT_S = 0.6  # the surge hits the far wall at ~0.45 s; Algorithm 1's ord
 @pytest.fixture(scope="module")
 def pcisph_run():
     deepest = [0.0]  # m, deepest a fluid particle's centre got past a wall face, over every step
+    early_dt = []  # s, the steps taken within the WCSPH run's window
 
     def track(sim):
         x = sim.state.fluid("x")
         deepest[0] = max(deepest[0], float(-x.min()), float((x - np.asarray(sim.scene.tank.size)).max()))
+        if sim.t <= WCSPH_S * (1 + 1e-9):
+            early_dt.append(sim.metrics.last.dt)
 
     sim = run_scene("dam_break_2d", "pcisph", PAST_IMPACT_S, on_step=track)
     sim.deepest_penetration = deepest[0]
+    sim.early_dt_mean = float(np.mean(early_dt))
     return sim
 
 
@@ -66,9 +73,12 @@ def test_verlet_lists_change_rounding_only():
 
 
 def test_pcisph_step_is_at_least_five_times_wcsph(wcsph_run, pcisph_run):
+    """Over the same simulated time. PCISPH's step is min(cfl h / v_max, 2 h / c0) (the
+    acoustic cap) and WCSPH's cfl h / (c0 + v_max), cfl = 0.4: their ratio is at least
+    5 while v_max < c0 / 4 = 11 m/s, unless a PCISPH step is redone at half dt."""
     w = wcsph_run.summary()
-    p = pcisph_run.summary()
-    assert p["dt_mean"] >= 5 * w["dt_mean"], (p["dt_mean"], w["dt_mean"])
+    assert pcisph_run.early_dt_mean >= 5 * w["dt_mean"], (pcisph_run.early_dt_mean, w["dt_mean"])
+    assert pcisph_run.summary()["dt_mean"] >= 4 * w["dt_mean"]  # the whole run, into the splash
 
 
 def test_pcisph_density_error_within_tolerance(pcisph_run):

@@ -48,6 +48,7 @@ BAD = [
     ({"pcisph": {"warm_start": True}}, "pcisph.warm_start"),
     ({"pcisph": {"step_retries": -1}}, "pcisph.step_retries"),
     ({"pcisph": {"max_shift": -1.0}}, "pcisph.max_shift"),
+    ({"pcisph": {"acoustic_cfl": -2.0}}, "pcisph.acoustic_cfl"),
     ({"dim": 4}, "dim"),
     ({"solver": "sph"}, "solver"),
     ({"wibble": 1}, "wibble"),

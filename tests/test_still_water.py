@@ -61,7 +61,10 @@ def test_density_error_within_bounds(settled):
 
 
 def test_bottom_pressure_is_hydrostatic(settled):
-    sim, _ = settled
+    assert_hydrostatic(settled[0])
+
+
+def assert_hydrostatic(sim):
     x, p = sim.state.fluid("x"), sim.state.fluid("p")
     dim = sim.scene.dim
     up = UP_AXIS
@@ -75,3 +78,14 @@ def test_bottom_pressure_is_hydrostatic(settled):
     row = x[:, up] < 2 * sim.scene.particles.radius
     exact = 1000.0 * 9.81 * (depth - x[row, up])
     assert abs(p[row].mean() / exact.mean() - 1) < 0.05
+
+
+def test_pcisph_acoustic_cap_keeps_a_fine_layer_hydrostatic():
+    """At r = 5 mm (5,000 particles, twice the depth in particles) the fixed 1 ms cap is
+    dt / h = 0.1 s/m, and PCISPH's pressure, rebuilt from 0 each step, is far from the
+    hydrostatic field (+89 % at 1 s, -12 % at 2 s, measured with acoustic_cfl = 0); the
+    default acoustic cap (dt <= 2 h / c0) keeps it at 3 iterations a step and within 2 %."""
+    sim = run_scene("still_water_2d", "pcisph", SETTLE_S, **{"particles.radius": 0.005})
+    assert sim.solver.dt_cap == pytest.approx(2.0 * sim.solver.h_s / sim.scene.speed_of_sound)
+    assert sim.summary()["dt_max"] <= sim.solver.dt_cap * (1 + 1e-6)
+    assert_hydrostatic(sim)
