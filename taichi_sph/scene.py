@@ -79,7 +79,7 @@ class Time:
     sim_time: float = 1.0  # s of simulated time
     cfl: float = 0.4  # multiplies every time-step bound
     dt: float = 0.0  # s; > 0 fixes the time step, 0 = adaptive
-    dt_max: float = 0.001  # s, cap of the adaptive step (PCISPH's iteration stops converging near 2-3 ms)
+    dt_max: float = 0.001  # s, cap of the adaptive step (PCISPH's is also capped by pcisph.acoustic_cfl)
     frame_dt: float = 0.02  # s of simulated time between frames
 
 
