@@ -26,6 +26,10 @@ from .smoothing import make_kernel
 from .team import INTEGRATE_SUMS, compiled_plainly, make_team, share
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
+# dt <= VISCOUS_NUMBER h^2 / nu for the laminar viscosity (Morris et al. 1997), not scaled
+# by the CFL number: the explicit viscous update grows without bound above ~0.2 (2D still
+# water, nu = 2 m^2/s: v_max x2 a step at 0.4 h^2 / nu, still at 0.125)
+VISCOUS_NUMBER = 0.125
 
 
 @dataclass(frozen=True)
@@ -293,8 +297,8 @@ class Solver:
         return 0.5 * (math.sin((t / t_ramp - 0.5) * math.pi) + 1.0)
 
     def time_step(self, v_max: float, a_max: float) -> float:
-        """dt = cfl * min(h/(c + v_max), sqrt(h/a_max), h^2/nu), capped at dt_max
-        (``step_cap``)."""
+        """dt = min(cfl * min(h/(c + v_max), sqrt(h/a_max)), 0.125 h^2/nu), capped at
+        dt_max (``step_cap``); nu the larger of the fluid's and the walls' viscosity."""
         t = self.scene.time
         if t.dt > 0:
             return t.dt
@@ -304,8 +308,9 @@ class Solver:
             bounds.append(self.h_s / (c + v_max))
         if a_max > 0:
             bounds.append(math.sqrt(self.h_s / a_max))
-        if self.viscosity > 0 and not self.artificial:
-            bounds.append(self.h_s**2 / self.viscosity)
+        nu = max(self.viscosity, self.boundary_viscosity)
+        if nu > 0 and not self.artificial:
+            bounds.append(VISCOUS_NUMBER * self.h_s**2 / nu / t.cfl)
         return t.cfl * min(bounds)
 
     # --- passes shared by every solver ----------------------------------------
