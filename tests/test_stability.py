@@ -63,11 +63,11 @@ def test_cli_exit_code_and_summary_of_a_diverged_run(four_times_cfl, tmp_path):
 @pytest.mark.parametrize("solver", ["wcsph", "pcisph"])
 def test_a_very_viscous_layer_stays_still(solver):
     """The viscous bound dt <= 0.125 h^2 / nu (Morris et al. 1997) binds here (nu = 2
-    m^2/s, h = 20 mm: 25 us); at the 0.4 h^2 / nu it once had, v_max doubled each step and
-    reached 22 m/s within 11 steps."""
+    m^2/s, h = 20 mm: 25 us); at the 0.4 h^2 / nu it once had, v_max doubled each step:
+    PCISPH reached 22 m/s within 11 steps and diverged, WCSPH 59 m/s by t = 0.01 s."""
     scene = load_scene("still_water_2d", {"physics.viscosity": 2.0})
     sim = Simulation(scene, solver=solver)
     assert sim.dt == pytest.approx(0.125 * sim.solver.h_s**2 / 2.0)
     sim.run(0.01)  # 400 steps
     assert sim.metrics.steps >= 399
-    assert max(abs(sim.state.fluid("v")).max(), 0.0) < 0.01  # m/s: still
+    assert abs(sim.state.fluid("v")).max() < 0.01  # m/s: still
