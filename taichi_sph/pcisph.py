@@ -74,9 +74,10 @@ class PCISPH(Solver):
         h / c0. The loop's pressure falls short of the hydrostatic field once dt / h
         passes a bound (still water, 2D, r = 5, 10 and 11.4 mm: dt / h sets the error,
         not dt alone), and the compression a step must undo grows as g H (dt / h)^2:
-        c0 = 10 sqrt(2 g H) carries the column's height H."""
+        c0 = 10 sqrt(2 g H) carries the column's height H (no gravity: c0 = 0, no
+        column to hold up, no cap)."""
         cap = scene.time.dt_max
-        if scene.pcisph.acoustic_cfl > 0:
+        if scene.pcisph.acoustic_cfl > 0 and self.c > 0:
             cap = min(cap, scene.pcisph.acoustic_cfl * self.h_s / self.c)
         return cap
 

@@ -75,9 +75,10 @@ class Simulation:
         self.metrics = Metrics()
         g = math.sqrt(sum(c * c for c in scene.gravity))
         self.dt = self.solver.time_step(0.0, g)
-        self.v_limit = health.max_speed_factor * (
-            math.sqrt(2.0 * g * scene.fluid_height) + (self.solver.c if self.solver.uses_sound_speed else 0.0)
-        )
+        # the expected speed: the column's free fall (plus WCSPH's sound speed); without
+        # gravity, a smoothing length per largest step (nothing sets a speed then)
+        expected = math.sqrt(2.0 * g * scene.fluid_height) + (self.solver.c if self.solver.uses_sound_speed else 0.0)
+        self.v_limit = health.max_speed_factor * (expected or self.solver.h_s / self.solver.dt_cap)
 
     @classmethod
     def from_scene(cls, scene, **kwargs) -> "Simulation":

@@ -167,3 +167,16 @@ def test_warm_start_halves_the_compression_at_equal_iterations(small_dam):
     warm, warm_its = run(with_pcisph(small_dam, warm_start=0.5))
     assert warm_its <= cold_its
     assert warm["density_error_avg_pct"] < 0.7 * cold["density_error_avg_pct"]  # measured 0.041 vs 0.081 %
+
+
+def test_without_gravity_there_is_no_acoustic_cap():
+    """c0 = 10 sqrt(2 g H) is 0 without gravity: the step is capped at dt_max alone (the
+    cap once divided by c0 there), and the column, with nothing pulling it, stays put
+    (the health check's plausible speed, 20 sqrt(2 g H), was 0 there and called the
+    first step's 25 um/s a divergence)."""
+    scene = load_scene("dam_break_2d", {"particles.radius": 0.02, "physics.gravity": [0.0, 0.0]})
+    sim = Simulation(scene, solver="pcisph")
+    assert sim.solver.c == 0 and sim.solver.dt_cap == scene.time.dt_max
+    sim.run(0.02)
+    assert sim.metrics.steps == pytest.approx(20, abs=1)  # at dt_max
+    assert np.abs(sim.state.fluid("v")).max() < 1e-3  # m/s
