@@ -17,13 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from . import terms
+from . import launch, terms
 from .grid import HashGrid
 from .grid_layout import list_slots
 from .odop import data_oriented
 from .particles import ParticleState
 from .smoothing import make_kernel
-from .team import INTEGRATE_SUMS, compiled_plainly, make_team, share
+from .team import FORMED_SLOT, INTEGRATE_SUMS, compiled_plainly, make_team, share
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
 # dt <= VISCOUS_NUMBER h^2 / nu for the laminar viscosity (Morris et al. 1997), not scaled
@@ -62,6 +62,9 @@ class Solver:
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound
     iterates = False  # whether solve_pressure launches kernels between forces and integration
+    # the team step's variants (lists rebuilt or kept, run alone or not) launched from kept
+    # contexts after their first call (launch.py); False: every step through Taichi's call
+    prepared_launches = True
 
     def __init__(self, scene, state: ParticleState, boundary, deterministic: bool = True):
         self.scene, self.state, self.boundary = scene, state, boundary
@@ -106,9 +109,11 @@ class Solver:
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
-        self._stats_out = np.zeros(12)  # written by the integrating kernel (cheaper than a returned vector)
+        # written by the integrating kernel (cheaper than a returned vector) and the team's join
+        self._stats_out = np.zeros(FORMED_SLOT + 1)
         # the pinned CPU workers running the whole step together (team.py)
         self.team = make_team(self.grid)
+        self._team_launches: dict = {}  # (rebuild, alone): the team step's PreparedLaunch
         boundary.bind(self)
 
     def step_cap(self, scene) -> float:
@@ -187,12 +192,24 @@ class Solver:
         )
 
     def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
-        """The whole step as one team kernel (team.py), the lists rebuilt or kept;
-        out[:7] as ``integrate_pass`` writes them. Returns (dt taken, redos)."""
-        launch = self.team.next_launch()
-        loop = self.team_loop_args(dt)
-        with compiled_plainly():
-            self._team_step(nu, nu_b, g_scale, dt, *loop, launch, self.team.run_solo, self._stats_out, rebuild)
+        """The whole step as one team kernel (team.py), the lists rebuilt or kept, run by
+        the team or, after it missed (``Team.next_alone``), alone; out[:7] as
+        ``integrate_pass`` writes them. Returns (dt taken, redos)."""
+        team = self.team
+        alone = team.next_alone()
+        args = (nu, nu_b, g_scale, dt, *self.team_loop_args(dt), team.next_launch(), team.run_solo)
+        args += (self._stats_out, rebuild, alone)
+        variant = (rebuild, alone)
+        prepared = self._team_launches.get(variant)
+        if prepared:
+            prepared(*args)
+        else:  # the first call of each variant compiles it, the ordinary way
+            with compiled_plainly(alone):
+                self._team_step(*args)
+            if self.prepared_launches and variant not in self._team_launches:
+                self._team_launches[variant] = launch.prepare(Solver._team_step, self, args)  # (None: not possible)
+        if not alone:
+            team.joined_or_not(self._stats_out[FORMED_SLOT] > 0)
         return self.after_team_step(dt)
 
     def team_loop_args(self, dt: float) -> tuple:
@@ -219,10 +236,13 @@ class Solver:
         solo: ti.i32,
         out: ti.types.ndarray(),
         rebuild: ti.template(),
+        alone: ti.template(),
     ):
         """Each member runs the solver's ``team_body`` with args = (nu, nu_b, g_scale, dt,
-        delta, tol, it_min, it_max, rebuild)."""
-        self.team.run(launch, solo, self.team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max, rebuild), out)
+        delta, tol, it_min, it_max, rebuild); ``alone``: member 0 on the launching thread."""
+        self.team.run(
+            launch, solo, self.team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max, rebuild), out, alone
+        )
 
     @ti.func
     def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):

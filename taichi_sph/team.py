@@ -15,7 +15,10 @@ member 0 while the others wait.
 Member 0 waits ``JOIN_SPINS`` rounds for the others. If one has not come (its core busy
 elsewhere), member 0 runs every share itself and the late member leaves at once. The
 shares are the same either way, and every sum over particles is taken per share and
-added in share order, so a solo run gives the team's run bit for bit.
+added in share order, so a solo run gives the team's run bit for bit. Where the team
+has not formed in ``MISSES_BEFORE_ALONE`` launches in a row, the next launches run
+*alone*: the same shares on the launching thread, in a variant of the kernel that does
+not wake the pool (``Team.next_alone``); the team is tried again after each pause.
 
 Taichi's CFG optimisation (store-to-load forwarding and dead stores over the whole
 kernel) took most of the compile time of a kernel this size: the 2D PCISPH team step
@@ -41,19 +44,31 @@ SUMS = 16  # partial sums per share: each reduction of a step has its own slots,
 DENSITY_ERROR_SUMS = 0  # PCISPH's loop: sum and max of the compression
 SHIFT_SUMS = 2  # PCISPH: the largest |x* - x|^2
 INTEGRATE_SUMS = 3  # the integration's 7
+FORMED_SLOT = 12  # out[FORMED_SLOT]: 1 where the last joined launch's team formed, 0 where member 0 ran solo
+# After this many launches in a row that the others did not join in time, member 0 runs
+# the next launches alone on the launching thread, twice as many after each miss of a
+# retry, at most ALONE_MAX in a row (see Team.next_alone)
+MISSES_BEFORE_ALONE = 8
+ALONE_MAX = 1024
 MAX_SIZE = 4  # members at most: more cores than this do not pay at the sizes teams run
 
 
 @contextlib.contextmanager
-def compiled_plainly():
+def compiled_plainly(alone: bool = False):
     """Kernels first called inside compile without Taichi's CFG optimisation (see the
-    module docstring); kernels compiled before are not affected."""
+    module docstring); kernels compiled before are not affected. ``alone`` (a team
+    kernel's one-thread variant): nor with loop-invariant loads of fields kept in
+    registers. In that serial task the passes' loops run inside the team's, and the
+    partial sums a pass stores in ``Team.sums`` were read back from before the stores
+    (the largest shift of the step before: the redos of a 2D PCISPH run came a step late)."""
     cfg = ti.lang.impl.current_cfg()
-    keep, cfg.cfg_optimization = cfg.cfg_optimization, False
+    keep = cfg.cfg_optimization, cfg.cache_loop_invariant_global_vars
+    cfg.cfg_optimization = False
+    cfg.cache_loop_invariant_global_vars = keep[1] and not alone
     try:
         yield
     finally:
-        cfg.cfg_optimization = keep
+        cfg.cfg_optimization, cfg.cache_loop_invariant_global_vars = keep
 
 
 def make_team(grid):
@@ -91,6 +106,10 @@ class Team:
         self.sums = ti.field(float, (size, SUMS))  # per share: the partial sums of the last reduction
         self.launches = 0  # team kernels launched (the join protocol counts them)
         self.formed = ti.field(ti.i32, ())  # of them run by the whole team, not by member 0 alone
+        self.misses = 0  # launches in a row whose team did not form
+        self.alone_left = 0  # launches member 0 runs alone before the team is tried again
+        self.alone_next = MISSES_BEFORE_ALONE  # how many, after the next misses
+        self.alone_launches = 0  # launches run alone so far
 
     @property
     def loop_items(self) -> int:
@@ -101,24 +120,57 @@ class Team:
         """The member that item q of the team loop is, or -1."""
         return ti.select(q % MEMBER_ITEMS == 0, q // MEMBER_ITEMS, -1)
 
+    def next_alone(self) -> bool:
+        """Whether the next launch runs on the launching thread alone: a launch that
+        wakes the thread pool ends only when every worker has woken, which on a machine
+        whose idle cores wake slowly (a 2-core microVM: often more than the 0.5 ms member
+        0 waits) costs the step that wait, and a solo run then pays it and the pool's
+        wake-up on top. Alone, member 0 runs what a solo run runs, so the run is the same
+        bit for bit."""
+        if self.alone_left > 0 and not self.run_solo:
+            self.alone_left -= 1
+            self.alone_launches += 1
+            return True
+        return False
+
+    def joined_or_not(self, formed: bool) -> None:
+        """Record whether the team of the last launch (not run alone) formed."""
+        if formed:
+            self.misses, self.alone_next = 0, MISSES_BEFORE_ALONE
+            return
+        self.misses += 1
+        if self.misses >= MISSES_BEFORE_ALONE:
+            self.alone_left = self.alone_next
+            self.alone_next = min(2 * self.alone_next, ALONE_MAX)
+            self.misses = MISSES_BEFORE_ALONE - 1  # the retry's miss starts a longer pause
+
     def next_launch(self) -> int:
         """The id a team kernel takes as its ``launch`` argument."""
         self.launches += 1
         return self.launches - 1
 
     @ti.func
-    def run(self, launch, solo, body: ti.template(), args: ti.template(), out: ti.template()):
+    def run(self, launch, solo, body: ti.template(), args: ti.template(), out: ti.template(), alone: ti.template()):
         """A team kernel's one parallel loop (its only statement): each member joins the
         launch (``join``), then runs ``body(member, complete, p0, p1, args, out)`` on its
         shares; ``args`` is a tuple of the kernel's scalar arguments (read by index: an
-        unpacked tuple would copy a static one into a variable), ``out`` its ndarray."""
-        for q in range(self.loop_items):
-            member = self.member(q)
-            if member >= 0:
-                works, complete = self.join(member, launch, solo)
-                if works:
-                    p0, p1 = self.parts(member, complete)
-                    body(member, complete, p0, p1, args, out)
+        unpacked tuple would copy a static one into a variable), ``out`` its ndarray.
+        ``alone``: member 0 runs every share on the launching thread, as in a solo run,
+        without waking the thread pool (see ``Team.next_alone``)."""
+        if ti.static(alone):
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                body(0, False, 0, self.size, args, out)
+        else:
+            for q in range(self.loop_items):
+                member = self.member(q)
+                if member >= 0:
+                    works, complete = self.join(member, launch, solo)
+                    if works:
+                        p0, p1 = self.parts(member, complete)
+                        body(member, complete, p0, p1, args, out)
+                    if member == 0:
+                        out[FORMED_SLOT] = ti.select(complete, 1.0, 0.0)
 
     @ti.func
     def join(self, member, launch, force_solo):

@@ -1,13 +1,16 @@
 """The step run by a team of CPU workers (taichi_sph/team.py): the same run as one
 member alone, and as the one-thread kernels (PCISPH within rounding: its error sums run
-in halves)."""
+in halves); launched from kept contexts (taichi_sph/launch.py), the same run as through
+Taichi's ordinary call."""
 
 import numpy as np
 import pytest
 
 from taichi_sph import threads
+from taichi_sph.launch import PreparedLaunch
 from taichi_sph.scene import load_scene
 from taichi_sph.simulation import Simulation
+from taichi_sph.solver import Solver
 
 STEPS = 120
 WCSPH_STEPS = 300
@@ -19,48 +22,96 @@ def scene():
     return load_scene("dam_break_2d", {"particles.radius": 0.01, "pcisph.warm_start": 0.5, "pcisph.max_shift": 0.05})
 
 
-def run_three_ways(scene, solver, steps):
-    """(team, solo, one-thread kernels): positions after ``steps`` steps, metrics, the team."""
+MODES = ("team", "solo", "alone", "kernels", "ordinary")
+
+
+def run_ways(scene, solver, steps):
+    """By mode: positions after ``steps`` steps, metrics, the solver. team: as the
+    machine lets it (formed, member 0 solo, or alone after misses); solo: member 0 runs
+    every share in the pool's launch; alone: on the launching thread (every launch);
+    kernels: the one-thread kernels; ordinary: the team through Taichi's ordinary call."""
     mp = pytest.MonkeyPatch()
     # a team of two whatever the machine: with one worker, member 0 runs alone (the fallback)
     mp.setattr(threads, "pinned_workers", lambda: 2)
     out = {}
-    for mode in ("team", "solo", "kernels"):
+    for mode in MODES:
+        mp.setattr(Solver, "prepared_launches", mode != "ordinary")
         sim = Simulation(scene, solver=solver)
         if mode == "kernels":
             sim.solver.team = None
         else:
             sim.solver.team.run_solo = mode == "solo"
+            if mode == "alone":
+                sim.solver.team.alone_left = 10**9
         for _ in range(steps):
             sim.step()
-        out[mode] = (sim.state.x.to_numpy(), sim.summary(), sim.solver.team)
+        out[mode] = (sim.state.x.to_numpy(), sim.summary(), sim.solver)
     mp.undo()
     return out
 
 
 @pytest.fixture(scope="module")
 def runs(taichi_cpu, scene):
-    return run_three_ways(scene, "pcisph", STEPS)
+    return run_ways(scene, "pcisph", STEPS)
 
 
 @pytest.fixture(scope="module")
 def wcsph_runs(taichi_cpu):
     """WCSPH keeps its lists for several steps (its skin): both team kernels run."""
     scene = load_scene("dam_break_2d", {"particles.radius": 0.01})
-    return run_three_ways(scene, "wcsph", WCSPH_STEPS)
+    return run_ways(scene, "wcsph", WCSPH_STEPS)
 
 
-def test_a_team_of_two_steps_as_one_member_alone(runs):
-    x_team, s_team, team = runs["team"]
-    x_solo, s_solo, solo_team = runs["solo"]
-    assert team is not None and team.size == 2
-    assert np.array_equal(x_team, x_solo)  # bit for bit: the same shares, summed in the same order
+@pytest.mark.parametrize("mode", ["solo", "alone"])
+def test_a_team_of_two_steps_as_one_member_alone(runs, mode):
+    x_team, s_team, solver = runs["team"]
+    x_one, s_one, one = runs[mode]
+    assert solver.team is not None and solver.team.size == 2
+    assert np.array_equal(x_team, x_one)  # bit for bit: the same shares, summed in the same order
     for key in ("steps", "pcisph_iterations_avg", "pcisph_retries", "density_error_avg_pct"):
-        assert s_team[key] == s_solo[key]
+        assert s_team[key] == s_one[key]
     assert s_team["pcisph_retries"] > 0  # the redo path ran
-    assert solo_team.formed[None] == 0
+    assert one.team.formed[None] == 0
+    assert (one.team.alone_launches == one.team.launches) == (mode == "alone")
+
+
+def test_most_launches_do_not_wait_in_vain(runs):
+    """Member 0 waits up to 0.5 ms for the others to join. Where they come (two workers
+    on cores that wake fast) the team forms; where they do not (a 2-core microVM whose
+    idle core wakes in milliseconds), the launches after a few misses run alone: either
+    way at most half of the launches waited for a team that did not form."""
+    team = runs["team"][2].team
     if threads.pinned_workers() >= 2:  # two workers, each on its own core
-        assert team.formed[None] >= team.launches // 2  # the members met (a member late by 0.5 ms is left out)
+        assert team.formed[None] + team.alone_launches >= team.launches // 2
+    else:  # one worker: nobody joins; after the first misses, the launches run alone
+        assert team.formed[None] == 0 and team.alone_launches >= team.launches // 2
+
+
+def test_after_misses_the_launches_run_alone_and_the_team_is_retried(taichi_cpu):
+    """The policy of Team.next_alone: 8 misses in a row, then 8 launches alone, then one
+    try; each missed try doubles the pause (at most 1024); a formed team resets it."""
+    from taichi_sph.team import ALONE_MAX, MISSES_BEFORE_ALONE, Team
+
+    team = Team(2)
+
+    def launches(formed: bool, n: int) -> str:
+        out = ""
+        for _ in range(n):
+            if team.next_alone():
+                out += "a"
+            else:
+                team.joined_or_not(formed)
+                out += "t"
+        return out
+
+    m = MISSES_BEFORE_ALONE
+    assert launches(False, m + m + 1 + 2 * m + 1) == "t" * m + "a" * m + "t" + "a" * 2 * m + "t"
+    assert launches(False, 4 * m) == "a" * 4 * m  # the pause after that try
+    assert launches(True, 1) == "t"  # the team formed: back to trying every launch
+    assert launches(False, m - 1) == "t" * (m - 1)
+    team.alone_next = ALONE_MAX
+    launches(False, 1)
+    assert team.alone_left == ALONE_MAX and team.alone_next == ALONE_MAX
 
 
 def test_a_team_step_is_the_one_thread_step(runs):
@@ -86,10 +137,53 @@ def test_a_wcsph_team_step_is_the_one_thread_step(wcsph_runs):
     """Bit for bit as one member alone and as the one-thread kernels: no WCSPH sum feeds
     the run (2D; in 3D the team kernels, compiled without the CFG optimisation, may round
     differently)."""
-    x_team, s_team, team = wcsph_runs["team"]
-    assert team is not None and 1 < s_team["grid_rebuilds"] < WCSPH_STEPS  # lists rebuilt and kept
-    for mode in ("solo", "kernels"):
+    x_team, s_team, solver = wcsph_runs["team"]
+    assert solver.team is not None and 1 < s_team["grid_rebuilds"] < WCSPH_STEPS  # lists rebuilt and kept
+    for mode in ("solo", "alone", "kernels"):
         x, summary, _ = wcsph_runs[mode]
         assert np.array_equal(x_team, x), mode
         assert summary["grid_rebuilds"] == s_team["grid_rebuilds"]
     assert s_team["density_error_avg_pct"] == wcsph_runs["solo"][1]["density_error_avg_pct"]
+
+
+@pytest.mark.parametrize("which", ["runs", "wcsph_runs"])
+def test_a_prepared_launch_is_the_ordinary_call(which, request):
+    """Both team kernels (lists rebuilt, and for WCSPH kept) launched from kept contexts
+    after their first call give the run of Taichi's ordinary call bit for bit."""
+    out = request.getfixturevalue(which)
+    x, summary, solver = out["team"]
+    x_ordinary, s_ordinary, ordinary = out["ordinary"]
+    rebuilds = {True, False} if solver.name == "wcsph" else {True}
+    prepared = {rebuild for (rebuild, _), p in solver._team_launches.items() if isinstance(p, PreparedLaunch)}
+    assert prepared == rebuilds
+    assert not ordinary._team_launches  # (never prepared)
+    assert np.array_equal(x, x_ordinary)
+    for key in ("steps", "sim_time", "density_error_avg_pct", "grid_rebuilds"):
+        assert summary[key] == s_ordinary[key]
+
+
+def test_a_kernel_with_a_return_value_is_not_prepared(taichi_cpu):
+    """launch.prepare takes kernels that return nothing (their results are read back
+    through an array); others keep Taichi's ordinary call."""
+    import taichi as ti
+
+    from taichi_sph.launch import prepare
+    from taichi_sph.odop import data_oriented
+
+    @data_oriented
+    class Owner:
+        @ti.kernel
+        def twice(self, a: float) -> float:
+            return 2.0 * a
+
+        @ti.kernel
+        def into(self, a: float, out: ti.types.ndarray()):
+            out[0] = 2.0 * a
+
+    owner, out = Owner(), np.zeros(1)
+    assert owner.twice(1.5) == 3.0
+    assert prepare(Owner.twice, owner, (1.5,)) is None
+    owner.into(1.5, out)
+    launch = prepare(Owner.into, owner, (1.5, out))
+    launch(4.0, out)
+    assert out[0] == 8.0
