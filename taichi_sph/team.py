@@ -18,7 +18,7 @@ shares are the same either way, and every sum over particles is taken per share 
 added in share order, so a solo run gives the team's run bit for bit. Where the team
 has not formed in ``MISSES_BEFORE_ALONE`` launches in a row, the next launches run
 *alone*: the same shares on the launching thread, in a variant of the kernel that does
-not wake the pool (``Team.next_alone``); the team is tried again after each pause.
+not wake the pool (``JoinPolicy``); the team is tried again after each pause.
 
 Taichi's CFG optimisation (store-to-load forwarding and dead stores over the whole
 kernel) took most of the compile time of a kernel this size: the 2D PCISPH team step
@@ -47,7 +47,7 @@ INTEGRATE_SUMS = 3  # the integration's 7
 FORMED_SLOT = 12  # out[FORMED_SLOT]: 1 where the last joined launch's team formed, 0 where member 0 ran solo
 # After this many launches in a row that the others did not join in time, member 0 runs
 # the next launches alone on the launching thread, twice as many after each miss of a
-# retry, at most ALONE_MAX in a row (see Team.next_alone)
+# retry, at most ALONE_MAX in a row (see JoinPolicy)
 MISSES_BEFORE_ALONE = 8
 ALONE_MAX = 1024
 MAX_SIZE = 4  # members at most: more cores than this do not pay at the sizes teams run
@@ -69,6 +69,43 @@ def compiled_plainly(alone: bool = False):
         yield
     finally:
         cfg.cfg_optimization, cfg.cache_loop_invariant_global_vars = keep
+
+
+class JoinPolicy:
+    """When team launches run alone. A launch that wakes the thread pool ends only when
+    a worker has woken, and member 0 waits up to 0.5 ms for the others: on a machine
+    whose idle cores wake slowly (a 2-core microVM: often later than that) nearly every
+    step paid the wait, and a solo run pays the pool's wake-up on top. After
+    MISSES_BEFORE_ALONE launches in a row whose team did not form, the next launches run
+    alone (member 0 runs what a solo run runs, so the run is the same bit for bit), then
+    the team is tried once more; each missed try doubles the pause, up to ALONE_MAX, and
+    a formed team ends it. One policy serves every team of the process (``JOINS``): how
+    fast the cores wake is the machine's, and a new simulation then compiles only the
+    variant it runs."""
+
+    def __init__(self):
+        self.misses = 0  # launches in a row whose team did not form
+        self.alone_left = 0  # launches to run alone before the team is tried again
+        self.alone_next = MISSES_BEFORE_ALONE  # how many, after the next misses
+
+    def next_alone(self) -> bool:
+        if self.alone_left > 0:
+            self.alone_left -= 1
+            return True
+        return False
+
+    def joined_or_not(self, formed: bool) -> None:
+        if formed:
+            self.misses, self.alone_next = 0, MISSES_BEFORE_ALONE
+            return
+        self.misses += 1
+        if self.misses >= MISSES_BEFORE_ALONE:
+            self.alone_left = self.alone_next
+            self.alone_next = min(2 * self.alone_next, ALONE_MAX)
+            self.misses = MISSES_BEFORE_ALONE - 1  # the retry's miss starts a longer pause
+
+
+JOINS = JoinPolicy()
 
 
 def make_team(grid):
@@ -106,9 +143,7 @@ class Team:
         self.sums = ti.field(float, (size, SUMS))  # per share: the partial sums of the last reduction
         self.launches = 0  # team kernels launched (the join protocol counts them)
         self.formed = ti.field(ti.i32, ())  # of them run by the whole team, not by member 0 alone
-        self.misses = 0  # launches in a row whose team did not form
-        self.alone_left = 0  # launches member 0 runs alone before the team is tried again
-        self.alone_next = MISSES_BEFORE_ALONE  # how many, after the next misses
+        self.policy = JOINS  # when launches run alone (the process's: the cores are the machine's)
         self.alone_launches = 0  # launches run alone so far
 
     @property
@@ -121,28 +156,16 @@ class Team:
         return ti.select(q % MEMBER_ITEMS == 0, q // MEMBER_ITEMS, -1)
 
     def next_alone(self) -> bool:
-        """Whether the next launch runs on the launching thread alone: a launch that
-        wakes the thread pool ends only when every worker has woken, which on a machine
-        whose idle cores wake slowly (a 2-core microVM: often more than the 0.5 ms member
-        0 waits) costs the step that wait, and a solo run then pays it and the pool's
-        wake-up on top. Alone, member 0 runs what a solo run runs, so the run is the same
-        bit for bit."""
-        if self.alone_left > 0 and not self.run_solo:
-            self.alone_left -= 1
+        """Whether the next launch runs on the launching thread alone (``JoinPolicy``);
+        never for a forced solo run (``run_solo``)."""
+        if not self.run_solo and self.policy.next_alone():
             self.alone_launches += 1
             return True
         return False
 
     def joined_or_not(self, formed: bool) -> None:
         """Record whether the team of the last launch (not run alone) formed."""
-        if formed:
-            self.misses, self.alone_next = 0, MISSES_BEFORE_ALONE
-            return
-        self.misses += 1
-        if self.misses >= MISSES_BEFORE_ALONE:
-            self.alone_left = self.alone_next
-            self.alone_next = min(2 * self.alone_next, ALONE_MAX)
-            self.misses = MISSES_BEFORE_ALONE - 1  # the retry's miss starts a longer pause
+        self.policy.joined_or_not(formed)
 
     def next_launch(self) -> int:
         """The id a team kernel takes as its ``launch`` argument."""

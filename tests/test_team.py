@@ -11,6 +11,7 @@ from taichi_sph.launch import PreparedLaunch
 from taichi_sph.scene import load_scene
 from taichi_sph.simulation import Simulation
 from taichi_sph.solver import Solver
+from taichi_sph.team import JoinPolicy
 
 STEPS = 120
 WCSPH_STEPS = 300
@@ -42,7 +43,8 @@ def run_ways(scene, solver, steps):
         else:
             sim.solver.team.run_solo = mode == "solo"
             if mode == "alone":
-                sim.solver.team.alone_left = 10**9
+                sim.solver.team.policy = JoinPolicy()
+                sim.solver.team.policy.alone_left = 10**9
         for _ in range(steps):
             sim.step()
         out[mode] = (sim.state.x.to_numpy(), sim.summary(), sim.solver)
@@ -87,20 +89,20 @@ def test_most_launches_do_not_wait_in_vain(runs):
         assert team.formed[None] == 0 and team.alone_launches >= team.launches // 2
 
 
-def test_after_misses_the_launches_run_alone_and_the_team_is_retried(taichi_cpu):
-    """The policy of Team.next_alone: 8 misses in a row, then 8 launches alone, then one
-    try; each missed try doubles the pause (at most 1024); a formed team resets it."""
-    from taichi_sph.team import ALONE_MAX, MISSES_BEFORE_ALONE, Team
+def test_after_misses_the_launches_run_alone_and_the_team_is_retried():
+    """JoinPolicy: 8 misses in a row, then 8 launches alone, then one try; each missed
+    try doubles the pause (at most 1024); a formed team resets it."""
+    from taichi_sph.team import ALONE_MAX, MISSES_BEFORE_ALONE
 
-    team = Team(2)
+    policy = JoinPolicy()
 
     def launches(formed: bool, n: int) -> str:
         out = ""
         for _ in range(n):
-            if team.next_alone():
+            if policy.next_alone():
                 out += "a"
             else:
-                team.joined_or_not(formed)
+                policy.joined_or_not(formed)
                 out += "t"
         return out
 
@@ -109,9 +111,9 @@ def test_after_misses_the_launches_run_alone_and_the_team_is_retried(taichi_cpu)
     assert launches(False, 4 * m) == "a" * 4 * m  # the pause after that try
     assert launches(True, 1) == "t"  # the team formed: back to trying every launch
     assert launches(False, m - 1) == "t" * (m - 1)
-    team.alone_next = ALONE_MAX
+    policy.alone_next = ALONE_MAX
     launches(False, 1)
-    assert team.alone_left == ALONE_MAX and team.alone_next == ALONE_MAX
+    assert policy.alone_left == ALONE_MAX and policy.alone_next == ALONE_MAX
 
 
 def test_a_team_step_is_the_one_thread_step(runs):
