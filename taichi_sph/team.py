@@ -72,10 +72,10 @@ def compiled_plainly(alone: bool = False):
 
 
 class JoinPolicy:
-    """When team launches run alone. A launch that wakes the thread pool ends only when
-    a worker has woken, and member 0 waits up to 0.5 ms for the others: on a machine
-    whose idle cores wake slowly (a 2-core microVM: often later than that) nearly every
-    step paid the wait, and a solo run pays the pool's wake-up on top. After
+    """When team launches run alone. Member 0 waits up to 0.5 ms for the others: on a
+    machine whose idle cores wake slowly (a 2-core microVM: often later than that)
+    nearly every step paid the wait, and even a solo run, which does not wait, was
+    slower than the one-thread kernels (its launch still wakes the pool). After
     MISSES_BEFORE_ALONE launches in a row whose team did not form, the next launches run
     alone (member 0 runs what a solo run runs, so the run is the same bit for bit), then
     the team is tried once more; each missed try doubles the pause, up to ALONE_MAX, and
