@@ -164,8 +164,10 @@ class Team:
         return False
 
     def joined_or_not(self, formed: bool) -> None:
-        """Record whether the team of the last launch (not run alone) formed."""
-        self.policy.joined_or_not(formed)
+        """Record whether the team of the last launch (not run alone) formed; a forced
+        solo run (``run_solo``) says nothing of the machine."""
+        if not self.run_solo:
+            self.policy.joined_or_not(formed)
 
     def next_launch(self) -> int:
         """The id a team kernel takes as its ``launch`` argument."""

@@ -116,6 +116,19 @@ def test_after_misses_the_launches_run_alone_and_the_team_is_retried():
     assert policy.alone_left == ALONE_MAX and policy.alone_next == ALONE_MAX
 
 
+def test_forced_solo_launches_are_not_misses(taichi_cpu):
+    """A forced solo run (run_solo, the tests' way to run member 0 alone) says nothing of
+    how the machine's cores wake: it leaves the process's policy as it was."""
+    from taichi_sph.team import Team
+
+    team = Team(2)
+    team.policy, team.run_solo = JoinPolicy(), True
+    for _ in range(50):
+        assert not team.next_alone()
+        team.joined_or_not(False)
+    assert team.policy.misses == 0 and team.policy.alone_left == 0
+
+
 def test_a_team_step_is_the_one_thread_step(runs):
     """The per-particle work is the same; only the error sums run in two halves, which can
     move the loop's decisions by rounding, not more."""
