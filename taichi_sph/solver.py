@@ -62,8 +62,8 @@ class Solver:
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound
     iterates = False  # whether solve_pressure launches kernels between forces and integration
-    # the team step's variants (lists rebuilt or kept, run alone or not) launched from kept
-    # contexts after their first call (launch.py); False: every step through Taichi's call
+    # the team step's variants (run alone or not) launched from kept contexts after their
+    # first call (launch.py); False: every step through Taichi's call
     prepared_launches = True
 
     def __init__(self, scene, state: ParticleState, boundary, deterministic: bool = True):
@@ -113,7 +113,7 @@ class Solver:
         self._stats_out = np.zeros(FORMED_SLOT + 1)
         # the pinned CPU workers running the whole step together (team.py)
         self.team = make_team(self.grid)
-        self._team_launches: dict = {}  # (rebuild, alone): the team step's PreparedLaunch
+        self._team_launches: dict = {}  # alone: the team step's PreparedLaunch
         boundary.bind(self)
 
     def step_cap(self, scene) -> float:
@@ -133,13 +133,11 @@ class Solver:
         self.grid.build(s.x, s.n, self.n_fluid)
         self.boundary.prepare(self)
         self.compute_density()  # rho, neighbour counts at t = 0
-        if self.skin > 0 and not self.iterates:
+        if self.skin > 0 and not self.iterates and self.team is None:
             # compile the step that keeps the lists now, not inside a timed step: with
             # dt = 0 it moves nothing, and what it writes every step recomputes first
-            if self.team is not None:
-                self.step_as_team(self.viscosity, self.boundary_viscosity, 0.0, 0.0, False)
-            else:
-                self._whole_step(self.viscosity, self.boundary_viscosity, 0.0, 0.0, self._stats_out, False)
+            # (the team step is one kernel for both: its first step compiles it)
+            self._whole_step(self.viscosity, self.boundary_viscosity, 0.0, 0.0, self._stats_out, False)
 
     # --- the step -------------------------------------------------------------
     # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
@@ -198,8 +196,8 @@ class Solver:
         team = self.team
         alone = team.next_alone()
         args = (nu, nu_b, g_scale, dt, *self.team_loop_args(dt), team.next_launch(), team.run_solo)
-        args += (self._stats_out, rebuild, alone)
-        variant = (rebuild, alone)
+        args += (self._stats_out, int(rebuild), alone)
+        variant = alone
         prepared = self._team_launches.get(variant)
         if prepared:
             prepared(*args)
@@ -235,11 +233,14 @@ class Solver:
         launch: ti.i32,
         solo: ti.i32,
         out: ti.types.ndarray(),
-        rebuild: ti.template(),
+        rebuild: ti.i32,
         alone: ti.template(),
     ):
         """Each member runs the solver's ``team_body`` with args = (nu, nu_b, g_scale, dt,
-        delta, tol, it_min, it_max, rebuild); ``alone``: member 0 on the launching thread."""
+        delta, tol, it_min, it_max, rebuild); ``alone``: member 0 on the launching thread.
+        ``rebuild`` is a run-time flag, not a template: one kernel keeps or rebuilds the
+        lists, so a simulation compiles one team step, not two (the team step is most of
+        a simulation's compile time: 3.4 s of a tiny 2D run's 5 s on the 2-core test VM)."""
         self.team.run(
             launch, solo, self.team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max, rebuild), out, alone
         )

@@ -69,7 +69,7 @@ class WCSPH(Solver):
         """The team step (team.py): lists rebuilt (the skin used up) or kept, density
         and pressure, walls, forces, the integration."""
         nu, nu_b, g_scale, dt = args[0], args[1], args[2], args[3]
-        if ti.static(args[8]):  # the lists rebuilt
+        if args[8]:  # the lists rebuilt (a run-time flag: one kernel for both)
             self.team_lists_and_density(member, complete, p0, p1)
         else:
             self.team_density(complete, p0, p1)

@@ -3,6 +3,8 @@ member alone, and as the one-thread kernels (PCISPH within rounding: its error s
 in halves); launched from kept contexts (taichi_sph/launch.py), the same run as through
 Taichi's ordinary call."""
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 
@@ -23,33 +25,64 @@ def scene():
     return load_scene("dam_break_2d", {"particles.radius": 0.01, "pcisph.warm_start": 0.5, "pcisph.max_shift": 0.05})
 
 
-MODES = ("team", "solo", "alone", "kernels", "ordinary")
+MODES = ("team", "solo", "alone", "ordinary", "kernels")
+
+
+@dataclass
+class Run:
+    """What one mode's run left: positions, summary, and its team's counts (this run's)."""
+
+    x: np.ndarray
+    summary: dict
+    solver: str
+    team_size: int | None
+    launches: int
+    formed: int
+    alone_launches: int
+    prepared: dict  # the team step's variants this run launched (alone or not): PreparedLaunch or None
+
+
+class Ways(dict):
+    """mode -> Run; ``sim``: the one simulation every mode ran."""
 
 
 def run_ways(scene, solver, steps):
-    """By mode: positions after ``steps`` steps, metrics, the solver. team: as the
-    machine lets it (formed, member 0 solo, or alone after misses); solo: member 0 runs
-    every share in the pool's launch; alone: on the launching thread (every launch);
-    kernels: the one-thread kernels; ordinary: the team through Taichi's ordinary call."""
+    """By mode, ``steps`` steps from the same start. team: as the machine lets it (formed,
+    member 0 solo, or alone after misses); solo: member 0 runs every share in the pool's
+    launch; alone: on the launching thread (every launch); ordinary: the team through
+    Taichi's ordinary call; kernels: the one-thread kernels. One simulation runs them all,
+    restored to its start before each (``load_state_dict``, bit for bit: test_robustness),
+    so its kernels compile once, not once per mode (a simulation's compiling is most of
+    its cost in these tests: ~10 s of a tiny one's on the 2-core CI machine)."""
     mp = pytest.MonkeyPatch()
     # a team of two whatever the machine: with one worker, member 0 runs alone (the fallback)
     mp.setattr(threads, "pinned_workers", lambda: 2)
-    out = {}
+    sim = Simulation(scene, solver=solver)
+    start, sv = sim.state_dict(), sim.solver
+    team = sv.team
+    policy = team.policy  # (the process's, which the alone mode sets aside)
+    ways = Ways()
     for mode in MODES:
+        sim.load_state_dict(start)
         mp.setattr(Solver, "prepared_launches", mode != "ordinary")
-        sim = Simulation(scene, solver=solver)
+        sv._team_launches = {}  # (ordinary: none to use; the others prepare theirs again)
+        team.run_solo = mode == "solo"
+        if mode == "alone":
+            team.policy = JoinPolicy()
+            team.policy.alone_left = 10**9
         if mode == "kernels":
-            sim.solver.team = None
-        else:
-            sim.solver.team.run_solo = mode == "solo"
-            if mode == "alone":
-                sim.solver.team.policy = JoinPolicy()
-                sim.solver.team.policy.alone_left = 10**9
+            sv.team = None
+        before = team.launches, team.formed[None], team.alone_launches
         for _ in range(steps):
             sim.step()
-        out[mode] = (sim.state.x.to_numpy(), sim.summary(), sim.solver)
+        counts = [now - b for now, b in zip((team.launches, team.formed[None], team.alone_launches), before)]
+        size = sv.team.size if sv.team is not None else None
+        x = sim.state.x.to_numpy()
+        ways[mode] = Run(x, sim.summary(), sv.name, size, *counts, prepared=dict(sv._team_launches))
+        team.policy, team.run_solo, sv.team = policy, False, team
     mp.undo()
-    return out
+    ways.sim = sim
+    return ways
 
 
 @pytest.fixture(scope="module")
@@ -66,15 +99,14 @@ def wcsph_runs(taichi_cpu):
 
 @pytest.mark.parametrize("mode", ["solo", "alone"])
 def test_a_team_of_two_steps_as_one_member_alone(runs, mode):
-    x_team, s_team, solver = runs["team"]
-    x_one, s_one, one = runs[mode]
-    assert solver.team is not None and solver.team.size == 2
-    assert np.array_equal(x_team, x_one)  # bit for bit: the same shares, summed in the same order
+    team, one = runs["team"], runs[mode]
+    assert team.team_size == 2 and team.launches == STEPS
+    assert np.array_equal(team.x, one.x)  # bit for bit: the same shares, summed in the same order
     for key in ("steps", "pcisph_iterations_avg", "pcisph_retries", "density_error_avg_pct"):
-        assert s_team[key] == s_one[key]
-    assert s_team["pcisph_retries"] > 0  # the redo path ran
-    assert one.team.formed[None] == 0
-    assert (one.team.alone_launches == one.team.launches) == (mode == "alone")
+        assert team.summary[key] == one.summary[key]
+    assert team.summary["pcisph_retries"] > 0  # the redo path ran
+    assert one.formed == 0
+    assert (one.alone_launches == one.launches) == (mode == "alone")
 
 
 def test_most_launches_do_not_wait_in_vain(runs):
@@ -82,11 +114,11 @@ def test_most_launches_do_not_wait_in_vain(runs):
     on cores that wake fast) the team forms; where they do not (a 2-core microVM whose
     idle core wakes in milliseconds), the launches after a few misses run alone: either
     way at most half of the launches waited for a team that did not form."""
-    team = runs["team"][2].team
+    team = runs["team"]
     if threads.pinned_workers() >= 2:  # two workers, each on its own core
-        assert team.formed[None] + team.alone_launches >= team.launches // 2
+        assert team.formed + team.alone_launches >= team.launches // 2
     else:  # one worker: nobody joins; after the first misses, the launches run alone
-        assert team.formed[None] == 0 and team.alone_launches >= team.launches // 2
+        assert team.formed == 0 and team.alone_launches >= team.launches // 2
 
 
 def test_after_misses_the_launches_run_alone_and_the_team_is_retried():
@@ -132,19 +164,19 @@ def test_forced_solo_launches_are_not_misses(taichi_cpu):
 def test_a_team_step_is_the_one_thread_step(runs):
     """The per-particle work is the same; only the error sums run in two halves, which can
     move the loop's decisions by rounding, not more."""
-    x_team, s_team, _ = runs["team"]
-    x_one, s_one, _ = runs["kernels"]
-    assert s_team["steps"] == s_one["steps"]
-    assert s_team["pcisph_iterations_avg"] == pytest.approx(s_one["pcisph_iterations_avg"], rel=0.01)
-    assert np.abs(x_team - x_one).max() < 1e-4  # m; particles 1 cm apart
+    team, one = runs["team"], runs["kernels"]
+    assert one.team_size is None and one.launches == 0
+    assert team.summary["steps"] == one.summary["steps"]
+    assert team.summary["pcisph_iterations_avg"] == pytest.approx(one.summary["pcisph_iterations_avg"], rel=0.01)
+    assert np.abs(team.x - one.x).max() < 1e-4  # m; particles 1 cm apart
 
 
-def test_checkpoints_do_not_carry_the_team(runs, scene):
+def test_checkpoints_do_not_carry_the_team(runs):
     """A run checkpointed with a team resumes where there is none (one core), and back."""
     from taichi_sph.simulation import _walk
 
-    sim = Simulation(scene, solver="pcisph")
-    fields, scalars = _walk(sim)
+    assert runs.sim.solver.team is not None
+    fields, scalars = _walk(runs.sim)
     assert not [k for k in list(fields) + list(scalars) if ".team" in k]
 
 
@@ -152,29 +184,26 @@ def test_a_wcsph_team_step_is_the_one_thread_step(wcsph_runs):
     """Bit for bit as one member alone and as the one-thread kernels: no WCSPH sum feeds
     the run (2D; in 3D the team kernels, compiled without the CFG optimisation, may round
     differently)."""
-    x_team, s_team, solver = wcsph_runs["team"]
-    assert solver.team is not None and 1 < s_team["grid_rebuilds"] < WCSPH_STEPS  # lists rebuilt and kept
+    team = wcsph_runs["team"]
+    assert team.team_size == 2 and 1 < team.summary["grid_rebuilds"] < WCSPH_STEPS  # lists rebuilt and kept
     for mode in ("solo", "alone", "kernels"):
-        x, summary, _ = wcsph_runs[mode]
-        assert np.array_equal(x_team, x), mode
-        assert summary["grid_rebuilds"] == s_team["grid_rebuilds"]
-    assert s_team["density_error_avg_pct"] == wcsph_runs["solo"][1]["density_error_avg_pct"]
+        run = wcsph_runs[mode]
+        assert np.array_equal(team.x, run.x), mode
+        assert run.summary["grid_rebuilds"] == team.summary["grid_rebuilds"]
+    assert team.summary["density_error_avg_pct"] == wcsph_runs["solo"].summary["density_error_avg_pct"]
 
 
 @pytest.mark.parametrize("which", ["runs", "wcsph_runs"])
 def test_a_prepared_launch_is_the_ordinary_call(which, request):
-    """Both team kernels (lists rebuilt, and for WCSPH kept) launched from kept contexts
-    after their first call give the run of Taichi's ordinary call bit for bit."""
+    """The team step launched from kept contexts after its first call (the lists rebuilt
+    and, for WCSPH, kept: one kernel) gives the run of Taichi's ordinary call bit for bit."""
     out = request.getfixturevalue(which)
-    x, summary, solver = out["team"]
-    x_ordinary, s_ordinary, ordinary = out["ordinary"]
-    rebuilds = {True, False} if solver.name == "wcsph" else {True}
-    prepared = {rebuild for (rebuild, _), p in solver._team_launches.items() if isinstance(p, PreparedLaunch)}
-    assert prepared == rebuilds
-    assert not ordinary._team_launches  # (never prepared)
-    assert np.array_equal(x, x_ordinary)
+    team, ordinary = out["team"], out["ordinary"]
+    assert team.prepared and all(isinstance(p, PreparedLaunch) for p in team.prepared.values())
+    assert not ordinary.prepared  # (never prepared)
+    assert np.array_equal(team.x, ordinary.x)
     for key in ("steps", "sim_time", "density_error_avg_pct", "grid_rebuilds"):
-        assert summary[key] == s_ordinary[key]
+        assert team.summary[key] == ordinary.summary[key]
 
 
 def test_a_kernel_with_a_return_value_is_not_prepared(taichi_cpu):
