@@ -65,6 +65,13 @@ class ParticleState:
         self._tmp_vector = ti.Vector.field(dim, float, n)  # scratch for reorder()
         self._tmp_float = ti.field(float, n)
         self._tmp_int = ti.field(ti.i32, n)
+        self._gathers = tuple((f, self._scratch_for(f)) for f in self.persistent)
+
+    def _scratch_for(self, f):
+        """The scratch field reorder() moves ``f`` through (shared by fields of one kind)."""
+        if isinstance(f, ti.MatrixField):
+            return self._tmp_vector
+        return self._tmp_int if f.dtype == ti.i32 else self._tmp_float
 
     def load(self, x: np.ndarray, v: np.ndarray, m: np.ndarray) -> None:
         """Positions, velocities and masses of slots 0..n-1; the ghost rests at GHOST_X, mass 0."""
@@ -83,16 +90,15 @@ class ParticleState:
 
     def reorder(self, order, lo: int, count: int) -> None:
         """Move particle lo + order[k] to slot lo + k, for k < count, in every persistent field."""
-        for f in self.persistent:
-            if isinstance(f, ti.MatrixField):
-                tmp = self._tmp_vector
-            else:
-                tmp = self._tmp_int if f.dtype == ti.i32 else self._tmp_float
-            self._gather(f, tmp, order, lo, count)
+        self._gather(order, lo, count)
 
     @ti.kernel
-    def _gather(self, f: ti.template(), tmp: ti.template(), order: ti.template(), lo: ti.i32, count: ti.i32):
-        for k in range(count):
-            tmp[k] = f[lo + order[k]]
-        for k in range(count):
-            f[lo + k] = tmp[k]
+    def _gather(self, order: ti.template(), lo: ti.i32, count: ti.i32):
+        """One kernel for every field (each field a kernel compiled 0.15 s apiece, per
+        simulation, on the 2-core test VM); the loops run one after the other."""
+        for pair in ti.static(self._gathers):
+            f, tmp = ti.static(pair[0], pair[1])
+            for k in range(count):
+                tmp[k] = f[lo + order[k]]
+            for k in range(count):
+                f[lo + k] = tmp[k]

@@ -51,13 +51,32 @@ def small_dam():
     return load_scene("dam_break_2d", {"particles.radius": 0.01})
 
 
-def iterations_per_step(scene, steps):
-    sim = Simulation(scene, solver="pcisph")
+def iterations_per_step(scene, steps, sim=None):
+    sim = sim or Simulation(scene, solver="pcisph")
     its = []
     for _ in range(steps):
         sim.step()
         its.append(sim.solver.last_iterations)
     return sim, its
+
+
+STANDING_STEPS = 100  # the standing column: the first ~0.09 s
+REDO_CHECK_S = 0.15  # s, the window of the max_shift test
+PAST_CORNER_S = 0.6  # s, past the corner impact (t = 0.5 s)
+
+
+@pytest.fixture(scope="module")
+def default_run(small_dam):
+    """One run of the small dam break with the default PCISPH, read at three times by the
+    tests below (one simulation compiles once): (summary and mean iterations after
+    STANDING_STEPS steps, redos by REDO_CHECK_S, summary at PAST_CORNER_S)."""
+    sim, its = iterations_per_step(small_dam, STANDING_STEPS)
+    standing = sim.summary(), float(np.mean(its))
+    assert sim.t < REDO_CHECK_S
+    sim.run(REDO_CHECK_S)
+    redos = sim.summary()["pcisph_retries"]
+    sim.run(PAST_CORNER_S)  # raises Diverged on a failed health check
+    return standing, redos, sim.summary()
 
 
 def test_min_and_max_iterations_respected(small_dam):
@@ -106,7 +125,7 @@ def test_nonconverged_step_is_redone_at_half_dt(small_dam):
 
 
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
-def test_step_that_moves_a_particle_too_far_is_redone_at_half_dt(small_dam, parallel, monkeypatch):
+def test_step_that_moves_a_particle_too_far_is_redone_at_half_dt(small_dam, parallel, monkeypatch, request):
     """max_shift = 0.05 h: a step whose prediction moves a fluid particle more than h / 20
     is redone at half dt (the one-kernel loop of small CPU scenes and the loop of
     per-iteration kernels alike); the default (1 h) redoes none of these steps."""
@@ -118,7 +137,7 @@ def test_step_that_moves_a_particle_too_far_is_redone_at_half_dt(small_dam, para
     checked = Simulation(with_pcisph(small_dam, max_shift=0.05), solver="pcisph")
     assert checked.solver.grid.serial_passes is not parallel
     redone = 0
-    while checked.t < 0.15:  # the front passes 1 m/s at t ~ 0.04 s, where dt_max (1 ms) moves it h / 20
+    while checked.t < REDO_CHECK_S:  # the front passes 1 m/s at t ~ 0.04 s, where dt_max (1 ms) moves it h / 20
         stats = checked.step()
         sv = checked.solver
         if stats.retries:
@@ -127,9 +146,8 @@ def test_step_that_moves_a_particle_too_far_is_redone_at_half_dt(small_dam, para
         assert sv.last_shift_sq <= sv.max_shift_sq or stats.retries == p.step_retries
     assert redone > 20 and checked.summary()["pcisph_nonconverged_steps"] == 0
     if not parallel:
-        default = Simulation(small_dam, solver="pcisph")
-        default.run(0.15)
-        assert default.summary()["pcisph_retries"] == 0
+        _, default_redos, _ = request.getfixturevalue("default_run")
+        assert default_redos == 0
 
 
 def test_no_redo_with_a_fixed_dt_or_fixed_iterations(small_dam):
@@ -146,25 +164,22 @@ def test_no_redo_with_a_fixed_dt_or_fixed_iterations(small_dam):
         assert stats.retries == 0 and stats.dt == (dt or asked)
 
 
-def test_dam_break_survives_the_corner_impact(small_dam):
+def test_dam_break_survives_the_corner_impact(default_run):
     """1250 particles: at the corner impact (t = 0.5 s) one step's loop diverged (50
     iterations, 7.7 % compression after them) and the run blew up at t = 0.499 s when such
     a step was kept; redone at half dt, every step converges."""
-    sim = Simulation(small_dam, solver="pcisph")
-    sim.run(0.6)  # raises Diverged on a failed health check
-    s = sim.summary()
+    _, _, s = default_run
+    assert s["sim_time"] >= PAST_CORNER_S - 1e-9
     assert s["pcisph_nonconverged_steps"] == 0
     assert s["density_error_avg_pct"] < 0.3 and s["density_error_step_max_avg_pct"] < 1.0  # tolerance: 1 % max
 
 
-def test_warm_start_halves_the_compression_at_equal_iterations(small_dam):
-    # the standing column (first 0.1 s): both need the minimum 3 iterations a step
-    def run(scene):
-        sim, its = iterations_per_step(scene, 100)
-        return sim.summary(), np.mean(its)
-
-    cold, cold_its = run(small_dam)
-    warm, warm_its = run(with_pcisph(small_dam, warm_start=0.5))
+def test_warm_start_halves_the_compression_at_equal_iterations(small_dam, default_run):
+    # the standing column (first 0.09 s): both need the minimum 3 iterations a step
+    (cold, cold_its), _, _ = default_run
+    assert cold["steps"] == STANDING_STEPS
+    sim, its = iterations_per_step(with_pcisph(small_dam, warm_start=0.5), STANDING_STEPS)
+    warm, warm_its = sim.summary(), np.mean(its)
     assert warm_its <= cold_its
     assert warm["density_error_avg_pct"] < 0.7 * cold["density_error_avg_pct"]  # measured 0.041 vs 0.081 %
 
