@@ -92,7 +92,7 @@ def runs(taichi_cpu, scene):
 
 @pytest.fixture(scope="module")
 def wcsph_runs(taichi_cpu):
-    """WCSPH keeps its lists for several steps (its skin): both team kernels run."""
+    """WCSPH keeps its lists for several steps (its skin): the team kernel both rebuilds and keeps them."""
     scene = load_scene("dam_break_2d", {"particles.radius": 0.01})
     return run_ways(scene, "wcsph", WCSPH_STEPS)
 
