@@ -42,6 +42,7 @@ import taichi as ti
 
 from .grid_layout import DOMAIN_MARGIN, SCAN_BLOCK, box_cells, cell_size, table_size
 from .odop import data_oriented
+from .team import compiled_plainly
 
 HASH_PRIMES = (73856093, 19349663, 83492791)
 SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
@@ -51,6 +52,42 @@ SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thre
 # measured); a step has about ten of them.
 SERIAL_PASSES_MAX = 12_000
 LIST_PAD = 8  # f32 lanes of the CPU's AVX2 vectors, the width LLVM gives the list loops
+CHUNK = 8  # table slots a step of the sort's one-thread loops (scan_span)
+
+
+@ti.func
+def scan_span(src: ti.template(), dst: ti.template(), lo, hi, running):
+    """dst[k] = running + sum of src[lo:k] for lo <= k < hi, on one thread; returns running
+    + sum of src[lo:hi]. CHUNK slots at a time, their loads before their stores: Taichi's
+    CPU code reads the fields' root buffer through the runtime context at each access,
+    and LLVM reloads that pointer after every store (it might alias), so a plain loop of
+    one load and one store per slot took 4-5 ns a slot. The counting sort that a team's
+    member 0 runs while the others wait (medians of 40 alternated launches): 2D 5k, a
+    table of 32,768 slots, 0.40 -> 0.16 ms; 3D 21k, 262,144 slots, 1.59 -> 0.68 ms."""
+    for c in range((hi - lo) // CHUNK):
+        k0 = lo + c * CHUNK
+        v = ti.Vector([src[k0 + k] for k in ti.static(range(CHUNK))])
+        starts = ti.Vector.zero(ti.i32, CHUNK)
+        for k in ti.static(range(CHUNK)):
+            starts[k] = running
+            running += v[k]
+        for k in ti.static(range(CHUNK)):
+            dst[k0 + k] = starts[k]
+    for k in range(lo + (hi - lo) // CHUNK * CHUNK, hi):
+        dst[k] = running
+        running += src[k]
+    return running
+
+
+@ti.func
+def clear_span(field: ti.template(), lo, hi):
+    """field[lo:hi] = 0 on one thread, CHUNK stores a step (see scan_span: 0.18 -> 0.03 ms
+    over the 3D 21k table)."""
+    for c in range((hi - lo) // CHUNK):
+        for k in ti.static(range(CHUNK)):
+            field[lo + c * CHUNK + k] = 0
+    for k in range(lo + (hi - lo) // CHUNK * CHUNK, hi):
+        field[k] = 0
 
 
 @ti.func
@@ -59,11 +96,7 @@ def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.templat
     every backend (Taichi's PrefixSumExecutor does not run on the CPU)."""
     n_blocks = (n + SCAN_BLOCK - 1) // SCAN_BLOCK
     for b in range(n_blocks):
-        total = 0
-        for k in range(b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, n)):
-            dst[k] = total
-            total += src[k]
-        block_sum[b] = total
+        block_sum[b] = scan_span(src, dst, b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, n), 0)
     ti.loop_config(serialize=True)
     for _ in range(1):  # one thread over a few thousand block sums at most
         running = 0
@@ -170,10 +203,13 @@ class HashGrid:
         Particles from ``n_moving`` on are static (walls): they need only their moving
         neighbours, so their lists are the moving particles' lists transposed, not a
         second scan of the cells. Solvers call ``build_pass`` inside their own kernels
-        instead (one kernel launch per step costs less than several)."""
+        instead (one kernel launch per step costs less than several). This kernel runs
+        at set-up, so it is compiled for its compile time (``team.compiled_plainly``:
+        3D 21k 1.5-1.6 -> 1.0-1.1 s), not its speed."""
         n_moving = n if n_moving is None else n_moving
         self.last_n = n
-        self._build(x, n, n_moving)
+        with compiled_plainly(alone=True):
+            self._build(x, n, n_moving)
 
     @property
     def most_neighbors(self) -> int:
@@ -211,18 +247,11 @@ class HashGrid:
         self.n_near_static[None] = 0
         if ti.static(self.serial_sort):
             ti.loop_config(serialize=True)
-            for s in range(self.table_size):
-                self.count[s] = 0
-            ti.loop_config(serialize=True)
-            for i in range(n):
-                self._count_one(x, i)
-            ti.loop_config(serialize=True)
             for _ in range(1):
-                running = 0
-                for s in range(self.table_size):
-                    self.start[s] = running
-                    running += self.count[s]
-                self.start[self.table_size] = running
+                clear_span(self.count, 0, self.table_size)
+                for i in range(n):
+                    self._count_one(x, i)
+                self.start[self.table_size] = scan_span(self.count, self.start, 0, self.table_size, 0)
         else:
             for s in self.count:
                 self.count[s] = 0
