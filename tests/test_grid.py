@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_sph.grid import LIST_PAD, HashGrid
+from taichi_sph.grid import LIST_PAD, HashGrid, exclusive_scan
+from taichi_sph.grid_layout import SCAN_BLOCK
 
 SUPPORT = 0.1  # m
 
@@ -137,3 +138,26 @@ def test_lists_with_a_skin_hold_while_particles_moved_less_than_half_of_it(dim):
     for g, want in zip(got, brute_force(X_now)):
         np.testing.assert_array_equal(g, want)
     assert got[0].sum() > brute_force(X)[0].sum() / 2  # pairs exist (a meaningful test)
+
+
+def test_exclusive_scan_matches_the_running_sum():
+    """The prefix sum behind every sort (in chunks of 8 slots, a block per thread): for
+    lengths that are and are not whole chunks and whole blocks, dst[k] = sum(src[:k])
+    for k <= n, and src is left as it was."""
+    cap = 3 * SCAN_BLOCK + 11
+    src, dst = ti.field(ti.i32, cap), ti.field(ti.i32, cap + 1)
+    block_sum = ti.field(ti.i32, -(-cap // SCAN_BLOCK))
+
+    @ti.kernel
+    def scan(n: ti.i32):
+        exclusive_scan(src, dst, block_sum, n)
+
+    rng = np.random.default_rng(7)
+    for n in (1, 7, 8, 9, SCAN_BLOCK - 1, SCAN_BLOCK, SCAN_BLOCK + 1, 2 * SCAN_BLOCK + 13, cap):
+        values = rng.integers(0, 50, cap).astype(np.int32)
+        src.from_numpy(values)
+        dst.fill(-1)
+        scan(n)
+        want = np.concatenate([[0], np.cumsum(values[:n])])
+        np.testing.assert_array_equal(dst.to_numpy()[: n + 1], want, err_msg=f"n = {n}")
+        np.testing.assert_array_equal(src.to_numpy(), values)
