@@ -141,9 +141,9 @@ def test_lists_with_a_skin_hold_while_particles_moved_less_than_half_of_it(dim):
 
 
 def test_exclusive_scan_matches_the_running_sum():
-    """The prefix sum behind every sort (in chunks of 8 slots, a block per thread): for
-    lengths that are and are not whole chunks and whole blocks, dst[k] = sum(src[:k])
-    for k <= n, and src is left as it was."""
+    """The sorts' chunked prefix sum (``scan_span``, here inside ``exclusive_scan``, a
+    block per thread): for lengths that are and are not whole chunks and whole blocks,
+    dst[k] = sum(src[:k]) for k <= n, and src is left as it was."""
     cap = 3 * SCAN_BLOCK + 11
     src, dst = ti.field(ti.i32, cap), ti.field(ti.i32, cap + 1)
     block_sum = ti.field(ti.i32, -(-cap // SCAN_BLOCK))
