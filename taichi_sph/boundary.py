@@ -10,8 +10,6 @@ boundary particles, so a scene with particle walls pays nothing for it).
 import numpy as np
 import taichi as ti
 
-from .odop import data_oriented
-
 
 def _axis_points(length: float, spacing: float, layers: int) -> tuple[np.ndarray, float]:
     n = max(1, round(length / spacing))
@@ -20,7 +18,7 @@ def _axis_points(length: float, spacing: float, layers: int) -> tuple[np.ndarray
     return (k + 0.5) * s, s
 
 
-@data_oriented
+@ti.data_oriented
 class ParticleWalls:
     """A closed box of boundary particles on the fluid's lattice, ``layers`` deep behind
     each inner face, acting on fluid with Psi_b = rho0 V_b (Akinci et al. 2012, eq. 5).
@@ -110,7 +108,7 @@ class ParticleWalls:
         return x, v
 
 
-@data_oriented
+@ti.data_oriented
 class PlaneWalls:
     """The report's walls: a particle closer than r to a face is put back at r and its
     normal velocity reversed, keeping the fraction ``restitution``."""

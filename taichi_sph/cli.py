@@ -9,22 +9,19 @@ before Taichi starts; every failure is one line on stderr (a traceback only with
 from __future__ import annotations
 
 import argparse
-import ctypes.util
 import dataclasses
-import math
-import os
 import sys
 import time
 from pathlib import Path
 
+from .args import EXIT_ERROR, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Parser, number, parse_size
+from .backend import ARCHES, display_available, init_taichi, resolve_arch
 from .memory import ResourceError, check_resources
-from .runner import HeadlessRun, progress_bar, update_bar
+from .runner import HeadlessRun
 from .scene import Scene, SceneError, list_scenes, load_scene, parse_override, parse_scene
 
-EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-ARCHES = ("auto", "cpu", "gpu", "cuda", "vulkan")
-COLOR_QUANTITIES = ("speed", "density_error", "pressure", "height")  # taichi_sph.colormap.QUANTITIES
-SUBCOMMANDS = {"bench": "taichi_sph.bench", "view": "taichi_sph.viewer"}
+COLOR_QUANTITIES = ("speed", "density_error", "pressure", "height")  # taichi_sph.viewer.colors.QUANTITIES
+SUBCOMMANDS = {"bench": "taichi_sph.bench.command", "view": "taichi_sph.viewer.window"}
 FLAG_KEYS = {  # CLI flag -> scene key it overrides
     "solver": "solver",
     "particle_radius": "particles.radius",
@@ -35,48 +32,6 @@ FLAG_KEYS = {  # CLI flag -> scene key it overrides
     "tolerance": "pcisph.tolerance",
     "format": "output.format",
 }
-
-
-class InputError(ValueError):
-    """A bad flag: reported in one line, exit code 2."""
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse that raises InputError (one line, exit 2) instead of printing its usage."""
-
-    def error(self, message: str):
-        raise InputError(message)
-
-
-def number(kind=float, low: float = 0.0, high: float | None = None, low_ok: bool = False):
-    """An argparse type: a finite ``kind`` in (low, high] ([low, high] with ``low_ok``)."""
-    allowed = f"{'>=' if low_ok else '>'} {low:g}" if high is None else f"in {'[' if low_ok else '('}{low:g}, {high:g}]"
-
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected {'an integer' if kind is int else 'a number'} {allowed}, got {text!r}"
-            ) from None
-        if (
-            not math.isfinite(value)
-            or value < low
-            or (value == low and not low_ok)
-            or (high is not None and value > high)
-        ):
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text}")
-        return value
-
-    return parse
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``WIDTHxHEIGHT`` in pixels, each in [16, 8192]."""
-    w, sep, h = text.lower().partition("x")
-    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 8192 and 16 <= int(h) <= 8192):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected WIDTHxHEIGHT in pixels (16 to 8192), e.g. 1280x720")
-    return int(w), int(h)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,47 +81,6 @@ def scene_from_args(args) -> Scene:
         if value is not None:
             overrides[key], labels[key] = value, f"--{flag.replace('_', '-')}"
     return load_scene(args.scene, overrides, labels)
-
-
-def cuda_available() -> bool:
-    return ctypes.util.find_library("cuda") is not None or Path("/usr/lib/x86_64-linux-gnu/libcuda.so.1").exists()
-
-
-def resolve_arch(name: str) -> str:
-    if name not in ARCHES:
-        raise InputError(f"--arch {name}: unknown backend (allowed: {', '.join(ARCHES)})")
-    if name == "auto":
-        return "cuda" if cuda_available() else "cpu"
-    if name in ("gpu", "cuda") and not cuda_available():
-        raise InputError(f"--arch {name}: no CUDA driver on this machine (allowed here: auto, cpu, vulkan)")
-    return "cuda" if name == "gpu" else name
-
-
-def init_taichi(arch: str, f64: bool = False, debug: bool = False) -> str:
-    """The only ti.init of the package; returns the arch Taichi actually runs on."""
-    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
-    import taichi as ti
-
-    ti_arch = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
-    ti.init(
-        arch=ti_arch,
-        default_fp=ti.f64 if f64 else ti.f32,
-        offline_cache=True,
-        log_level=ti.WARN if not debug else ti.INFO,
-    )
-    actual = ti.lang.impl.current_cfg().arch
-    actual = {ti.cpu: "cpu", ti.x64: "cpu", ti.cuda: "cuda", ti.vulkan: "vulkan"}.get(actual, str(actual))
-    if actual != arch:
-        raise InputError(f"--arch {arch}: backend not available here (Taichi fell back to {actual}; use --arch cpu)")
-    if actual == "cpu":
-        from .threads import pin_cpu_workers
-
-        pin_cpu_workers()
-    return actual
-
-
-def display_available() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def out_dir_for(args, scene) -> Path:
@@ -223,9 +137,6 @@ def resume_plan(args) -> tuple[Scene, dict]:
         )
     scene = dataclasses.replace(scene, time=dataclasses.replace(scene.time, sim_time=until))
     return scene, meta
-
-
-_progress_bar, _update_bar = progress_bar, update_bar  # their names before runner.py, for the viewer
 
 
 def run_headless(sim, scene, out: Path, progress: bool, arch: str, checkpoint_every=None, run=None) -> int:
@@ -294,11 +205,11 @@ def _main(args) -> int:
     if resumed:
         _restore(sim, out)
     if args.screenshot:
-        from .viewer import screenshot
+        from .viewer.window import screenshot
 
         return screenshot(sim, scene, args)
     if window:
-        from .viewer import run_window
+        from .viewer.window import run_window
 
         return run_window(sim, scene, args)
     run = resumed["run"] if resumed else {"f64": f64}

@@ -23,12 +23,18 @@ with more neighbours than slots is never truncated: its passes scan the cells in
 The loop that fills a list also hands it, still in cache, to the caller's per-particle
 hook (the solvers' density).
 
+The sort is a counting sort on every backend: count particles per slot (atomics), an
+exclusive scan of the counts (Taichi's PrefixSumExecutor on GPUs, ``scan.exclusive_scan``
+on the CPU), a scatter into slot order, then each slot's few entries put in particle
+order, so that neighbour lists, and every sum over them, come out the same whatever the
+threads' timing: runs are bit-identical. A small table on the CPU is sorted on one
+thread (``SERIAL_SORT_MAX``), whose count is in particle order already.
+
 On the CPU, LLVM runs a list loop LIST_PAD pairs at a time in SIMD lanes and the rest
 one by one; a caller that gives a ``pad_with`` id (the particle state's ghost: massless,
 far away) gets each list padded with it to a whole number of LIST_PAD, so no pair runs
-alone (2D 5k, t = 0.5 s, 11.25 neighbours: the predicted-density pass 0.155 -> 0.105 ms).
-The padded length is what ``n_neighbors`` holds and the loops run over; a list whose
-padding would not fit its row keeps its true length.
+alone. The padded length is what ``n_neighbors`` holds and the loops run over; a list
+whose padding would not fit its row keeps its true length.
 
 The grid takes positions as an argument and knows nothing of particle state: PCISPH
 evaluates its predicted densities at predicted positions over the lists built from the
@@ -41,82 +47,37 @@ import numpy as np
 import taichi as ti
 
 from .grid_layout import DOMAIN_MARGIN, SCAN_BLOCK, box_cells, cell_size, table_size
-from .odop import data_oriented
-from .team import compiled_plainly
+from .scan import clear_span, exclusive_scan, scan_span
 
 HASH_PRIMES = (73856093, 19349663, 83492791)
-SERIAL_SORT_MAX = 1 << 22  # table slots up to which the CPU sorts with one thread
-# Particles up to which the CPU runs every per-particle pass on one thread where the step
-# is not a team kernel (team.py: unpinned or single-core). A parallel loop costs 60-110 us
-# of thread-pool wake-up on the 2-core test machine whatever its length (15 us serial,
-# measured); a step has about ten of them.
+# Table slots up to which the CPU sorts on one thread: a parallel loop costs a thread-pool
+# wake-up, which outweighs counting a few hundred thousand particles serially.
+SERIAL_SORT_MAX = 1 << 22
+# Particles up to which the CPU runs every per-particle pass on one thread, for the same
+# reason (docs/performance.md has the measurement).
 SERIAL_PASSES_MAX = 12_000
 LIST_PAD = 8  # f32 lanes of the CPU's AVX2 vectors, the width LLVM gives the list loops
-CHUNK = 8  # table slots a step of the sort's one-thread loops (scan_span)
 
 
-@ti.func
-def scan_span(src: ti.template(), dst: ti.template(), lo, hi, running):
-    """dst[k] = running + sum of src[lo:k] for lo <= k < hi, on one thread; returns running
-    + sum of src[lo:hi]. CHUNK slots at a time, their loads before their stores: Taichi's
-    CPU code reads the fields' root buffer through the runtime context at each access,
-    and LLVM reloads that pointer after every store (it might alias), so a plain loop of
-    one load and one store per slot took 4-5 ns a slot. The counting sort that a team's
-    member 0 runs while the others wait (medians of 40 alternated launches): 2D 5k, a
-    table of 32,768 slots, 0.40 -> 0.16 ms; 3D 21k, 262,144 slots, 1.59 -> 0.68 ms."""
-    for c in range((hi - lo) // CHUNK):
-        k0 = lo + c * CHUNK
-        v = ti.Vector([src[k0 + k] for k in ti.static(range(CHUNK))])
-        starts = ti.Vector.zero(ti.i32, CHUNK)
-        for k in ti.static(range(CHUNK)):
-            starts[k] = running
-            running += v[k]
-        for k in ti.static(range(CHUNK)):
-            dst[k0 + k] = starts[k]
-    for k in range(lo + (hi - lo) // CHUNK * CHUNK, hi):
-        dst[k] = running
-        running += src[k]
-    return running
+def working_prefix_sum(length: int):
+    """Taichi's PrefixSumExecutor for ``length`` slots, if it sums ones right on this
+    backend, else None. On Vulkan it scans subgroup by subgroup and assumes their width:
+    on Mesa's llvmpipe it returned 3 for the sum of a 2D dam break's 1,906 counts."""
+    n = min(length, 3 * 64 * 64 + 5)  # three levels of the executor's blocks of 64
+    probe = ti.field(ti.i32, n)
+    probe.fill(1)
+    ti.algorithms.PrefixSumExecutor(n).run(probe)
+    works = np.array_equal(probe.to_numpy(), np.arange(1, n + 1))
+    return ti.algorithms.PrefixSumExecutor(length) if works else None
 
 
-@ti.func
-def clear_span(field: ti.template(), lo, hi):
-    """field[lo:hi] = 0 on one thread, CHUNK stores a step (see scan_span: 0.18 -> 0.03 ms
-    over the 3D 21k table)."""
-    for c in range((hi - lo) // CHUNK):
-        for k in ti.static(range(CHUNK)):
-            field[lo + c * CHUNK + k] = 0
-    for k in range(lo + (hi - lo) // CHUNK * CHUNK, hi):
-        field[k] = 0
-
-
-@ti.func
-def exclusive_scan(src: ti.template(), dst: ti.template(), block_sum: ti.template(), n):
-    """dst[k] = sum of src[:k] for k <= n, parallel over blocks of SCAN_BLOCK; runs on
-    every backend (Taichi's PrefixSumExecutor does not run on the CPU)."""
-    n_blocks = (n + SCAN_BLOCK - 1) // SCAN_BLOCK
-    for b in range(n_blocks):
-        block_sum[b] = scan_span(src, dst, b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, n), 0)
-    ti.loop_config(serialize=True)
-    for _ in range(1):  # one thread over a few thousand block sums at most
-        running = 0
-        for b in range(n_blocks):
-            total = block_sum[b]
-            block_sum[b] = running
-            running += total
-        dst[n] = running
-    for k in range(n):
-        dst[k] += block_sum[k // SCAN_BLOCK]
-
-
-@data_oriented
+@ti.data_oriented
 class HashGrid:
     def __init__(
         self,
         capacity: int,
         dim: int,
         radius: float,
-        deterministic: bool = True,
         list_slots: int = 32,
         domain=None,
         track_motion: bool = False,
@@ -130,7 +91,6 @@ class HashGrid:
         cells = box_cells(domain, self.cell_size) if self.linear else [0]
         self.table_size = table_size(capacity, math.prod(cells))
         self.n_blocks = self.table_size // SCAN_BLOCK
-        self.deterministic = deterministic
         self.count = ti.field(ti.i32, self.table_size)
         self.start = ti.field(ti.i32, self.table_size + 1)
         self.block_sum = ti.field(ti.i32, self.n_blocks)
@@ -154,6 +114,10 @@ class HashGrid:
         self.n_near_static = ti.field(ti.i32, ())
         self.on_cpu = on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
         self.serial_sort = on_cpu and self.table_size <= SERIAL_SORT_MAX
+        # GPUs scan with Taichi's executor (kernels of its own, between count and scatter)
+        # where it sums right, else with ``exclusive_scan`` inside the count's kernel
+        self.prefix_sum = None if on_cpu else working_prefix_sum(self.table_size)
+        self.gpu_scan = self.prefix_sum is not None
         self.serial_passes = on_cpu and capacity <= SERIAL_PASSES_MAX  # see SERIAL_PASSES_MAX
         # lists padded to whole SIMD widths with this id (see the module docstring); GPU
         # threads walk their lists one pair at a time, so they get none
@@ -202,14 +166,19 @@ class HashGrid:
 
         Particles from ``n_moving`` on are static (walls): they need only their moving
         neighbours, so their lists are the moving particles' lists transposed, not a
-        second scan of the cells. Solvers call ``build_pass`` inside their own kernels
-        instead (one kernel launch per step costs less than several). This kernel runs
-        at set-up, so it is compiled for its compile time (``team.compiled_plainly``:
-        3D 21k 1.5-1.6 -> 1.0-1.1 s), not its speed."""
+        second scan of the cells. Solvers call ``sort`` and then ``lists_pass`` inside
+        their own kernel, which computes each density as its list is written."""
         n_moving = n if n_moving is None else n_moving
+        self.sort(x, n, n_moving)
+        self._lists(x, n, n_moving)
+
+    def sort(self, x, n: int, n_moving: int) -> None:
+        """Slot and within-slot rank of particles 0..n-1, and the slots' starts: the
+        count (``_count``), then the scan where it runs apart from the count (GPUs)."""
         self.last_n = n
-        with compiled_plainly(alone=True):
-            self._build(x, n, n_moving)
+        self._count(x, n, n_moving)
+        if self.gpu_scan:
+            self.prefix_sum.run(self.count)  # inclusive, in place: lists_pass reads it as the starts
 
     @property
     def most_neighbors(self) -> int:
@@ -217,32 +186,17 @@ class HashGrid:
         return int(self.most[None])
 
     @ti.kernel
-    def _build(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
-        self.build_pass(x, n, n_moving, self.no_hook)
+    def _lists(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
+        self.lists_pass(x, n, n_moving, self.no_hook)
 
     @ti.func
     def no_hook(self, i):
         pass
 
-    @ti.func
-    def build_pass(self, x: ti.template(), n, n_moving, on_list: ti.template()):
-        """The sort, then for each moving particle i: its list, the walls in it told
-        (transposition), and ``on_list(i)``; last, each wall's list put in order. A team
-        (``team``) runs the same passes, ``sort_pass`` on one member and the others in
-        shares."""
-        self.sort_pass(x, n, n_moving)
-        self.scatter_pass(x, 0, n, n_moving)
-        self.most[None] = self.fill_pass(x, 0, n_moving, n, n_moving, on_list)
-        if ti.static(not self.serial_passes):  # (one thread appended in order already)
-            self.order_static_lists(0, self.n_near_static[None])
-
-    @ti.func
-    def sort_pass(self, x: ti.template(), n, n_moving):
-        """Slot and within-slot rank of particles 0..n-1, and the slots' starts."""
-        # The within-slot rank comes from an atomic counter: counted by one thread, it does
-        # not depend on timing, so neighbour sums run in the same order and runs are
-        # bit-identical (deterministic). On the CPU the whole sort is serial: serial loops
-        # cost far less than the thread pool's start-up.
+    @ti.kernel
+    def _count(self, x: ti.template(), n: ti.i32, n_moving: ti.i32):
+        """Each particle's slot and its rank among the particles of its slot, counted
+        with atomics; on the CPU also the exclusive scan of the counts into ``start``."""
         self.n_moving[None] = n_moving
         self.n_near_static[None] = 0
         if ti.static(self.serial_sort):
@@ -253,16 +207,45 @@ class HashGrid:
                     self._count_one(x, i)
                 self.start[self.table_size] = scan_span(self.count, self.start, 0, self.table_size, 0)
         else:
-            for s in self.count:
+            for s in range(self.table_size):
                 self.count[s] = 0
-            if ti.static(self.deterministic):
-                ti.loop_config(serialize=True)
-                for i in range(n):
-                    self._count_one(x, i)
-            else:
-                for i in range(n):
-                    self._count_one(x, i)
-            exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
+            for i in range(n):
+                self._count_one(x, i)
+            if ti.static(not self.gpu_scan):
+                exclusive_scan(self.count, self.start, self.block_sum, self.table_size)
+
+    @ti.func
+    def lists_pass(self, x: ti.template(), n, n_moving, on_list: ti.template()):
+        """After ``sort``: particles into slot order, then for each moving particle i its
+        list, the walls in it told (transposition), and ``on_list(i)``; last, each wall's
+        list put in order."""
+        if ti.static(self.gpu_scan):
+            for s in range(self.table_size):  # the executor's inclusive sums are the next slot's start
+                self.start[s + 1] = self.count[s]
+        self.scatter_pass(x, 0, n, n_moving)
+        if ti.static(not self.serial_sort):
+            self.order_slots(x, n)
+        self.most[None] = self.fill_pass(x, 0, n_moving, n, n_moving, on_list)
+        if ti.static(not self.serial_passes):  # (one thread appended in order already)
+            self.order_static_lists(0, self.n_near_static[None])
+
+    @ti.func
+    def order_slots(self, x: ti.template(), n):
+        """Each slot's entries in particle order, as a count on one thread leaves them
+        (the parallel count's ranks follow the threads' timing), then the positions in
+        slot order."""
+        for s in range(self.table_size):
+            lo, hi = self.start[s], self.start[s + 1]
+            for k in range(lo + 1, hi):
+                key = self.sorted_id[k]
+                q = k - 1
+                while q >= lo and self.sorted_id[q] > key:
+                    self.sorted_id[q + 1] = self.sorted_id[q]
+                    q -= 1
+                self.sorted_id[q + 1] = key
+        if ti.static(self.distinct_slots):
+            for k in range(n):
+                self.sorted_x[k] = x[self.sorted_id[k]]
 
     @ti.func
     def scatter_pass(self, x: ti.template(), lo, hi, n_moving):
@@ -271,7 +254,7 @@ class HashGrid:
         for i in range(lo, hi):
             k = self.start[self.slot[i]] + self.rank[i]
             self.sorted_id[k] = i
-            if ti.static(self.distinct_slots):
+            if ti.static(self.distinct_slots and self.serial_sort):  # (else order_slots gathers them)
                 self.sorted_x[k] = x[i]
             if ti.static(self.track_motion):
                 self.x_built[i] = x[i]

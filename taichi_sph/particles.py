@@ -15,8 +15,6 @@ import math
 import numpy as np
 import taichi as ti
 
-from .odop import data_oriented
-
 
 def block_lattice(lo, hi, spacing: float) -> np.ndarray:
     """Cell-centred lattice points filling the box [lo, hi] with the given spacing."""
@@ -46,7 +44,7 @@ def fluid_positions(scene) -> np.ndarray:
 GHOST_X = -1.0e3  # m, every coordinate of the ghost slot: far outside any tank
 
 
-@data_oriented
+@ti.data_oriented
 class ParticleState:
     def __init__(self, dim: int, n_fluid: int, n_boundary: int):
         self.dim, self.n_fluid, self.n_boundary = dim, n_fluid, n_boundary

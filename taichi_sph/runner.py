@@ -75,7 +75,7 @@ class HeadlessRun:
         self.stop = StopRequest()
 
     def __call__(self) -> int:
-        from .solver import Diverged
+        from .solvers.base import Diverged
 
         with self.stop:
             try:

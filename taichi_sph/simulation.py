@@ -14,13 +14,10 @@ from taichi.lang.matrix import MatrixField
 
 from .boundary import make_boundary
 from .particles import ParticleState, fluid_positions
-from .pcisph import PCISPH
 from .scene import scene_to_data
 from .smoothing import lattice_sums, make_kernel
-from .solver import Diverged, Health, StepStats
-from .wcsph import WCSPH
+from .solvers import PCISPH, SOLVERS, Diverged, Health, StepStats
 
-SOLVERS = {"wcsph": WCSPH, "pcisph": PCISPH}
 FRONT_MIN_NEIGHBORS = 3  # a particle with fewer fluid neighbours is splash, not front
 
 
@@ -54,7 +51,7 @@ def particle_mass(scene) -> float:
 
 
 class Simulation:
-    def __init__(self, scene, solver: str | None = None, deterministic: bool = True, health: Health | None = None):
+    def __init__(self, scene, solver: str | None = None, health: Health | None = None):
         self.scene = scene
         self.solver_name = solver or scene.solver
         self.health = health = health or Health()
@@ -68,7 +65,7 @@ class Simulation:
             np.concatenate([np.full(len(x_fluid), mass), np.zeros(len(x_wall))]),
         )
         self.state = state
-        self.solver = SOLVERS[self.solver_name](scene, state, boundary, deterministic)
+        self.solver = SOLVERS[self.solver_name](scene, state, boundary)
         self.solver.prepare()
         self.t = 0.0
         self.next_frame: float | None = None  # s, when run() calls on_frame next
@@ -283,7 +280,6 @@ def _walk(sim) -> tuple[dict, dict]:
                 hasattr(v, "__dict__")
                 and type(v).__module__.startswith("taichi_sph")
                 and not dataclasses.is_dataclass(v)
-                and getattr(v, "in_checkpoints", True)  # (not the machinery of a run: team.Team)
             ):
                 queue.append((v, where))  # dataclasses are the scene's fixed parameters
     return fields, scalars

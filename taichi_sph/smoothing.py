@@ -15,10 +15,8 @@ import math
 
 import taichi as ti
 
-from .odop import data_oriented
 
-
-@data_oriented
+@ti.data_oriented
 class CubicSpline:
     def __init__(self, h: float, dim: int):
         self.h, self.dim = h, dim
@@ -53,7 +51,7 @@ class CubicSpline:
         return self.sigma * dw / (self.h * ti.max(r, 1e-12 * self.h))
 
 
-@data_oriented
+@ti.data_oriented
 class Muller:
     def __init__(self, h: float, dim: int):
         self.h, self.dim = h, dim

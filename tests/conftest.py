@@ -19,10 +19,6 @@ if _worker:
     os.environ["TI_OFFLINE_CACHE_FILE_PATH"] = os.path.join(_cache, f"pytest-{_worker}")
 ti.init(arch=ti.cpu, default_fp=ti.f32, offline_cache=True, log_level=ti.WARN)
 
-from taichi_sph.threads import pin_cpu_workers  # as the command line does (cli.init_taichi)
-
-pin_cpu_workers()
-
 
 @pytest.fixture(scope="session")
 def taichi_cpu():

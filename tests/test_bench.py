@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from taichi_sph import bench, bench_plots
+from taichi_sph.bench import command as bench
+from taichi_sph.bench import plots as bench_plots
 
 TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, T_end=0.5)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from helpers import run_scene
 
-from taichi_sph.validation import GATE_SHIFT_T, front_error, load_reference
+from taichi_sph.bench.validation import GATE_SHIFT_T, front_error, load_reference
 
 A = 0.5  # m, column width
 G = 9.81

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_sph.grid import LIST_PAD, HashGrid, exclusive_scan
+from taichi_sph.grid import LIST_PAD, HashGrid
 from taichi_sph.grid_layout import SCAN_BLOCK
+from taichi_sph.scan import exclusive_scan
 
 SUPPORT = 0.1  # m
 

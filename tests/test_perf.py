@@ -3,7 +3,7 @@ run) give consistent rows; no timing is asserted (benchmarks are not tests)."""
 
 import pytest
 
-from taichi_sph import perf, threads
+from taichi_sph.bench import perf
 from taichi_sph.memory import estimate
 from taichi_sph.scene import load_scene
 
@@ -14,9 +14,7 @@ def scene():
 
 
 @pytest.mark.parametrize("solver", ["wcsph", "pcisph"])
-def test_window_row_is_consistent(scene, solver, monkeypatch):
-    if solver == "pcisph":  # a team of two whatever the machine (one worker: member 0 alone)
-        monkeypatch.setattr(threads, "pinned_workers", lambda: 2)
+def test_window_row_is_consistent(scene, solver):
     row = perf.measure(scene, solver, steps=4, warmup=2)
     need = estimate(scene, solver)
     n = row["fluid_particles"]
@@ -29,10 +27,15 @@ def test_window_row_is_consistent(scene, solver, monkeypatch):
         "non-pressure forces",
         "pressure (WCSPH: all; PCISPH: one iteration)",
     }
+    # the window times the passes of the step a run takes, on every backend
+    assert set(row["ms_per_step_by_phase"]) == {
+        "between steps",
+        "neighbours, density, forces",
+        "pressure solve",
+        "integrate",
+    }
     if solver == "pcisph":
         assert row["pcisph_iterations_avg"] >= scene.pcisph.min_iterations
-        # the window times the step a run takes (the team's), not kernels compiled inside it
-        assert set(row["ms_per_step_by_phase"]) == {"between steps", "the whole step (one team kernel)"}
     assert 0 <= row["density_error_avg_pct"] < 1.0  # still water at rest
     perf.format_row({"case": "still", **row})
 
@@ -70,7 +73,7 @@ def test_front_error_where_the_run_covers_the_window():
     import math
     from types import SimpleNamespace
 
-    from taichi_sph.validation import load_reference
+    from taichi_sph.bench.validation import load_reference
 
     scene = load_scene("dam_break_2d")
     a, g = 0.5, 9.81

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from helpers import run_scene
 
+from taichi_sph.bench.validation import hydrostatic_fit
 from taichi_sph.scene import UP_AXIS
-from taichi_sph.validation import hydrostatic_fit
 
 SETTLE_S = 1.0  # s of simulated time before measuring
 

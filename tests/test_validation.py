@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from taichi_sph.validation import (
+from taichi_sph.bench.validation import (
     GATE_SHIFT_T,
     binned_profile,
     failure_kind,

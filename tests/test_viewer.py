@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_sph.camera import FreeCamera
-from taichi_sph.cli import COLOR_QUANTITIES, parse_size
-from taichi_sph.colormap import QUANTITIES, ColorMap, colormap_table
-from taichi_sph.render import BACKGROUND, COLORBAR
+from taichi_sph.args import parse_size
+from taichi_sph.cli import COLOR_QUANTITIES
+from taichi_sph.viewer.camera import FreeCamera
+from taichi_sph.viewer.colors import QUANTITIES, ColorMap, colormap_table
+from taichi_sph.viewer.render import BACKGROUND, COLORBAR
 
 ROOT = Path(__file__).resolve().parent.parent
 VULKAN_MISSING = "needs Vulkan"
@@ -138,7 +139,7 @@ def test_headless_run_then_replay_reads_every_frame(tmp_path, taichi_cpu):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "viewer imported: False" in proc.stdout
 
-    from taichi_sph.session import ReplaySession, load_run
+    from taichi_sph.viewer.session import ReplaySession, load_run
 
     run = load_run(run_dir)
     session = ReplaySession(run)

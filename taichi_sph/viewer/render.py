@@ -11,8 +11,7 @@ import numpy as np
 import taichi as ti
 
 from .camera import FreeCamera
-from .colormap import QUANTITIES, ColorMap
-from .odop import data_oriented
+from .colors import QUANTITIES, ColorMap
 
 BACKGROUND = (0.11, 0.12, 0.14)
 TANK_COLOR = (0.75, 0.75, 0.78)
@@ -61,7 +60,7 @@ def _vector_field(data: np.ndarray, dtype=ti.f32):
     return f
 
 
-@data_oriented
+@ti.data_oriented
 class Renderer:
     def __init__(self, scene, n_fluid: int, n_boundary: int, cmap: str = "viridis"):
         self.dim, self.n_fluid, self.n_boundary = scene.dim, n_fluid, n_boundary

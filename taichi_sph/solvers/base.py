@@ -1,13 +1,14 @@
 """The SPH time step, written once; pressure solvers override ``solve_pressure``.
 
-``step(dt)``: rebuild grid and neighbour lists, each fluid particle's density computed
-as soon as its list is written (with a list skin, only once a particle has moved half of
-it since the last build; the density alone otherwise) -> non-pressure acceleration (gravity, viscosity) ->
-``solve_pressure(dt)`` -> symplectic Euler and walls, fused with one reduction for
-statistics and the health check. Each pass body is a per-particle ``ti.func``
-(``density_at``, ``nonpressure_at``, ``pressure_accel_at``) so a solver can fuse passes
-that only read what the previous one wrote (``forces_pass``). The time step is the MIN of the CFL, force and viscous bounds
-(Becker & Teschner 2007, eqs. 12-13; Monaghan 1992) times the scene's CFL number.
+``step(dt)``: neighbours (grid and lists rebuilt when due: with a list skin, once a
+particle has moved half of it since the last build) -> density -> non-pressure
+acceleration (gravity, viscosity) -> ``solve_pressure(dt)`` -> symplectic Euler and walls,
+fused with the reduction that feeds the time step and the health check. Each pass body
+is a per-particle ``ti.func`` (``density_at``, ``nonpressure_at``, ``pressure_accel_at``),
+so a solver fuses passes that only read what the previous one wrote (``forces_pass``).
+The same kernels run on every backend. The time step is the MIN of the CFL, force and
+viscous bounds (Becker & Teschner 2007, eqs. 12-13; Monaghan 1992) times the scene's
+CFL number.
 """
 
 import math
@@ -17,13 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from . import launch, terms
-from .grid import HashGrid
-from .grid_layout import list_slots
-from .odop import data_oriented
-from .particles import ParticleState
-from .smoothing import make_kernel
-from .team import FORMED_SLOT, INTEGRATE_SUMS, compiled_plainly, make_team, share
+from .. import terms
+from ..grid import HashGrid
+from ..grid_layout import list_slots
+from ..particles import ParticleState
+from ..scan import ordered_sum, sum_block
+from ..smoothing import make_kernel
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
 # dt <= VISCOUS_NUMBER h^2 / nu for the laminar viscosity (Morris et al. 1997), not scaled
@@ -57,16 +57,12 @@ class Diverged(RuntimeError):
     """The health check found a state that cannot be trusted."""
 
 
-@data_oriented
+@ti.data_oriented
 class Solver:
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound
-    iterates = False  # whether solve_pressure launches kernels between forces and integration
-    # the team step's variants (run alone or not) launched from kept contexts after their
-    # first call (launch.py); False: every step through Taichi's call
-    prepared_launches = True
 
-    def __init__(self, scene, state: ParticleState, boundary, deterministic: bool = True):
+    def __init__(self, scene, state: ParticleState, boundary):
         self.scene, self.state, self.boundary = scene, state, boundary
         self.dim = scene.dim
         self.rho0 = scene.physics.rest_density
@@ -84,19 +80,18 @@ class Solver:
         self.moved_limit_sq = (0.5 * self.skin * self.support) ** 2
         self.rebuild_due = True  # whether the next step rebuilds grid and lists
         self.rebuilds = 0  # grid rebuilds so far (every step without skin)
+        self.steps_since_reorder = 0
         list_radius = (1.0 + self.skin) * self.support
         slots = list_slots(self.dim, list_radius / (2.0 * self.radius))
         self.grid = HashGrid(
             state.n,
             self.dim,
             list_radius,
-            deterministic,
             slots,
             domain=scene.tank.size,
             track_motion=self.skin > 0,
             pad_with=state.ghost,
         )
-        self.steps_since_reorder = 0
         self.phase_times: dict | None = None  # see _lap
         self._lap_start = 0.0
         self.n_fluid = state.n_fluid
@@ -109,11 +104,9 @@ class Solver:
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
-        # written by the integrating kernel (cheaper than a returned vector) and the team's join
-        self._stats_out = np.zeros(FORMED_SLOT + 1)
-        # the pinned CPU workers running the whole step together (team.py)
-        self.team = make_team(self.grid)
-        self._team_launches: dict = {}  # alone: the team step's PreparedLaunch
+        self._stats_out = np.zeros(8)  # written by the integrating kernel: see integrate_pass
+        self.sum_block = sum_block(self.n_fluid)  # terms per block of the fixed-order sums
+        self.partial_sums = ti.field(float, max(1, -(-self.n_fluid // self.sum_block)))
         boundary.bind(self)
 
     def step_cap(self, scene) -> float:
@@ -133,161 +126,62 @@ class Solver:
         self.grid.build(s.x, s.n, self.n_fluid)
         self.boundary.prepare(self)
         self.compute_density()  # rho, neighbour counts at t = 0
-        if self.skin > 0 and not self.iterates and self.team is None:
-            # compile the step that keeps the lists now, not inside a timed step: with
-            # dt = 0 it moves nothing, and what it writes every step recomputes first
-            # (the team step is one kernel for both: its first step compiles it)
-            self._whole_step(self.viscosity, self.boundary_viscosity, 0.0, 0.0, self._stats_out, False)
 
     # --- the step -------------------------------------------------------------
-    # A kernel launch costs 15-40 us of Python and a returned vector 40 us more; each
-    # top-level parallel loop costs a thread-pool wake-up (see grid.SERIAL_PASSES_MAX).
-    # So passes are ti.funcs with one top-level loop each, composed into few kernels: a
-    # WCSPH step is one launch, PCISPH two plus one per iteration. On the CPU with two or
-    # more pinned workers, every step is one team kernel instead (team.py).
     def step(self, dt: float, t: float = 0.0) -> StepStats:
-        """Advance from time t by dt, or by a fraction of it where ``redo_at_half_dt``
-        says so; the returned stats hold the dt taken."""
-        timed = self.phase_times is not None
-        if timed:
-            self._lap("between steps")
+        """Advance from time t by dt, or by the fraction of it ``solve_pressure`` took;
+        the returned stats hold the dt taken."""
+        self._lap("between steps")
         g_scale = self.gravity_scale = self.gravity_factor * self.gravity_ramp(t)
         self.steps_since_reorder += 1
         rebuild = self.rebuild_due
         if rebuild:
-            self.rebuilds += 1
-            if self.steps_since_reorder >= REORDER_EVERY:  # by the last build's sort: close enough
-                self._reorder(0, self.n_fluid)
-        out = self._stats_out
-        retries = 0
-        if self.team is not None:  # (timed too: the perf bench times the step that runs)
-            dt, retries = self.step_as_team(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
-            if timed:
-                self._lap("the whole step (one team kernel)")
-        elif not self.iterates:
-            self._whole_step(self.viscosity, self.boundary_viscosity, g_scale, dt, out, rebuild)
-            if timed:
-                self._lap("grid, density, forces, integrate")
-        else:
-            self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
-            if timed:
-                self._lap("grid, density, forces")
-            self.solve_pressure(dt)
-            while self.redo_at_half_dt(retries):  # x and v are untouched until integrated
-                retries += 1
-                dt *= 0.5
-                self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, True)
-                self.solve_pressure(dt)
-            if timed:
-                self._lap("pressure iterations")
-            self._integrate_and_reduce(dt, out)
-            if timed:
-                self._lap("integrate")
-        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = out[:7].tolist()
+            self.sort_neighbors()
+        self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
+        self._lap("neighbours, density, forces")
+        dt, retries = self.solve_pressure(dt)
+        self._lap("pressure solve")
+        self._integrate(dt, self._stats_out)
+        self._lap("integrate")
+        return self.step_stats(dt, retries)
+
+    def sort_neighbors(self) -> None:
+        """The grid's sort at the current positions (the lists follow in ``_forces``);
+        REORDER_EVERY steps after the last reorder, the fluid is first put in the last
+        sort's order, so that neighbours stay close in memory."""
+        self.rebuilds += 1
+        if self.steps_since_reorder >= REORDER_EVERY:  # by the last build's sort: close enough
+            self._reorder(0, self.n_fluid)
+        s = self.state
+        self.grid.sort(s.x, s.n, self.n_fluid)
+
+    def step_stats(self, dt: float, retries: int) -> "StepStats":
+        """The integration's reduction (``integrate_pass``) as StepStats; decides whether
+        the next step rebuilds the lists."""
+        v_max, a_max, err_sum, err_max, bad, outside, moved_sq = self._stats_out[:7].tolist()
         self.rebuild_due = self.skin == 0 or not moved_sq <= self.moved_limit_sq
-        return StepStats(
-            v_max, a_max, err_sum / max(self.n_fluid, 1), err_max, int(bad), int(outside), dt=dt, retries=retries
-        )
-
-    def step_as_team(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: bool) -> tuple:
-        """The whole step as one team kernel (team.py), the lists rebuilt or kept, run by
-        the team or, after it missed (``Team.next_alone``), alone; out[:7] as
-        ``integrate_pass`` writes them. Returns (dt taken, redos)."""
-        team = self.team
-        alone = team.next_alone()
-        args = (nu, nu_b, g_scale, dt, *self.team_loop_args(dt), team.next_launch(), team.run_solo)
-        args += (self._stats_out, int(rebuild), alone)
-        variant = alone
-        prepared = self._team_launches.get(variant)
-        if prepared:
-            prepared(*args)
-        else:  # the first call of each variant compiles it, the ordinary way
-            with compiled_plainly(alone):
-                self._team_step(*args)
-            if self.prepared_launches and variant not in self._team_launches:
-                self._team_launches[variant] = launch.prepare(Solver._team_step, self, args)  # (None: not possible)
-        if not alone:
-            team.joined_or_not(self._stats_out[FORMED_SLOT] > 0)
-        return self.after_team_step(dt)
-
-    def team_loop_args(self, dt: float) -> tuple:
-        """An iterating solver's loop arguments to the team step: (delta, tolerance, min
-        and max iterations)."""
-        return 0.0, 0.0, 0, 0
-
-    def after_team_step(self, dt: float) -> tuple:
-        """(dt taken, redos) after a team step."""
-        return dt, 0
-
-    @ti.kernel
-    def _team_step(
-        self,
-        nu: float,
-        nu_b: float,
-        g_scale: float,
-        dt: float,
-        delta: float,
-        tol: float,
-        it_min: ti.i32,
-        it_max: ti.i32,
-        launch: ti.i32,
-        solo: ti.i32,
-        out: ti.types.ndarray(),
-        rebuild: ti.i32,
-        alone: ti.template(),
-    ):
-        """Each member runs the solver's ``team_body`` with args = (nu, nu_b, g_scale, dt,
-        delta, tol, it_min, it_max, rebuild); ``alone``: member 0 on the launching thread.
-        ``rebuild`` is a run-time flag, not a template: one kernel keeps or rebuilds the
-        lists, so a simulation compiles one team step, not two (the team step is most of
-        a simulation's compile time: 3.4 s of a tiny 2D run's 5 s on the 2-core test VM)."""
-        self.team.run(
-            launch, solo, self.team_body, (nu, nu_b, g_scale, dt, delta, tol, it_min, it_max, rebuild), out, alone
-        )
-
-    @ti.func
-    def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
-        """One member's part of the team step (``_team_step``)."""
-        raise NotImplementedError
-
-    def redo_at_half_dt(self, retries: int) -> bool:
-        """Whether the pressure solve just done is thrown away and the step redone with
-        half its dt, after ``retries`` such redos (PCISPH: when it did not converge)."""
-        return False
-
-    @ti.kernel
-    def _whole_step(
-        self, nu: float, nu_b: float, g_scale: float, dt: float, out: ti.types.ndarray(), rebuild: ti.template()
-    ):
-        self.lists_and_density(rebuild)
-        self.forces_pass(nu, nu_b, g_scale, dt)
-        self.integrate_pass(dt, out)
+        err_avg = err_sum / max(self.n_fluid, 1)
+        return StepStats(v_max, a_max, err_avg, err_max, int(bad), int(outside), dt=dt, retries=retries)
 
     @ti.kernel
     def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: ti.template()):
-        """Grid, neighbour lists and density, then the solver's ``forces_pass``."""
-        self.lists_and_density(rebuild)
+        """Neighbour lists (after ``sort_neighbors``) and density, or the density alone
+        over the kept lists, then the solver's ``forces_pass``."""
+        if ti.static(rebuild):
+            s = self.state
+            self.grid.lists_pass(s.x, s.n, self.n_fluid, self._density_one)
+        else:
+            self.density_pass()
         self.forces_pass(nu, nu_b, g_scale, dt)
 
     @ti.func
-    def lists_and_density(self, rebuild: ti.template()):
-        """The density, with the grid and lists rebuilt first (``grid_pass``) or kept."""
-        if ti.static(rebuild):
-            self.grid_pass()
-        else:
-            self.density_pass()
-
-    @ti.func
-    def grid_pass(self):
-        """Sort and neighbour lists at the current positions (walls' lists transposed),
-        each fluid particle's density computed from its list as soon as it is written."""
-        s = self.state
-        self.grid.build_pass(s.x, s.n, self.n_fluid, self._density_one)
-
-    @ti.func
     def forces_pass(self, nu, nu_b, g_scale, dt):
-        """Non-pressure acceleration, then the solver's pressure work of the step's
-        first kernel (WCSPH: all of it; PCISPH: the first prediction)."""
+        """Non-pressure acceleration, and what of the pressure work reads only the density
+        (WCSPH: all of it; PCISPH: the first prediction)."""
+        raise NotImplementedError
+
+    def solve_pressure(self, dt: float) -> tuple:
+        """The pressure work left after ``forces_pass``; returns (dt taken, redos at half dt)."""
         raise NotImplementedError
 
     def _lap(self, phase: str) -> None:
@@ -298,9 +192,6 @@ class Solver:
             now = time.perf_counter()
             self.phase_times[phase] = self.phase_times.get(phase, 0.0) + now - self._lap_start
             self._lap_start = now
-
-    def solve_pressure(self, dt: float) -> None:
-        raise NotImplementedError
 
     def _reorder(self, lo: int, hi: int) -> None:
         """Put particles lo..hi-1 in the grid's slot order, i.e. in space order, so that
@@ -480,81 +371,34 @@ class Solver:
         """p_j / rho_j^2 of a fluid particle; PCISPH divides by rho0^2 instead."""
         return self.state.p[j] / (self.state.rho[j] * self.state.rho[j])
 
-    # --- the shared passes run by a team (team.py): each member its shares, then a
-    # barrier; member 0 alone where a pass must run on one thread --------------------
-    @ti.func
-    def team_lists_and_density(self, member, complete, p0, p1):
-        """``grid_pass``: the sort on member 0 (the ranks then do not depend on timing),
-        the rest in shares, the walls' lists sorted after the members appended to them."""
-        team, grid, s = self.team, self.grid, self.state
-        if member == 0:
-            grid.sort_pass(s.x, s.n, self.n_fluid)
-            grid.most[None] = 0
-        team.barrier(complete)
-        for part in range(p0, p1):
-            lo, hi = share(part, team.size, s.n)
-            grid.scatter_pass(s.x, lo, hi, self.n_fluid)
-        team.barrier(complete)
-        for part in range(p0, p1):
-            lo, hi = share(part, team.size, self.n_fluid)
-            ti.atomic_max(grid.most[None], grid.fill_pass(s.x, lo, hi, s.n, self.n_fluid, self._density_one))
-        team.barrier(complete)
-        n_static = grid.n_near_static[None]
-        for part in range(p0, p1):
-            lo, hi = share(part, team.size, n_static)
-            grid.order_static_lists(lo, hi)
-        team.barrier(complete)
-
-    @ti.func
-    def team_density(self, complete, p0, p1):
-        """``density_pass``: the lists kept."""
-        self.team.each_share(complete, p0, p1, self.n_fluid, self.density_span)
-
-    @ti.func
-    def team_walls(self, complete, p0, p1, g_scale):
-        """``boundary.extrapolate_pass``."""
-        n_static = self.grid.n_near_static[None]
-        for part in range(p0, p1):
-            lo, hi = share(part, self.team.size, n_static)
-            self.boundary.extrapolate_span(g_scale, lo, hi)
-        self.team.barrier(complete)
-
-    @ti.func
-    def team_integrate(self, member, complete, p0, p1, dt, out: ti.template()):
-        """``integrate_pass``: each share's reduction, combined by member 0 in share order."""
-        team = self.team
-        for part in range(p0, p1):
-            lo, hi = share(part, team.size, self.n_fluid)
-            stats = self.integrate_span(dt, lo, hi)
-            for k in ti.static(range(7)):
-                team.sums[part, INTEGRATE_SUMS + k] = stats[k]
-        team.barrier(complete)
-        if member == 0:
-            k = INTEGRATE_SUMS
-            out[0], out[1] = ti.sqrt(team.largest(k)), ti.sqrt(team.largest(k + 1))
-            out[2], out[3], out[4] = team.total(k + 2), team.largest(k + 3), team.total(k + 4)
-            out[5], out[6] = team.total(k + 5), team.largest(k + 6)
-
     @ti.kernel
-    def _integrate_and_reduce(self, dt: float, out: ti.types.ndarray()):
+    def _integrate(self, dt: float, out: ti.types.ndarray()):
         self.integrate_pass(dt, out)
 
     @ti.func
     def integrate_pass(self, dt, out: ti.template()):
-        """Symplectic Euler, v += dt a then x += dt v (K19 sec. 3.3), fused with the one
+        """Symplectic Euler, v += dt a then x += dt v (K19 sec. 3.3), fused with the
         reduction that feeds the time step and the health check, written to ``out``:
-        v_max, a_max, sum and max of the compression, non-finite and outside counts."""
+        v_max, a_max, sum and max of the compression, non-finite and outside counts, the
+        largest squared move since the lists were built. The compression's sum is taken
+        in a fixed order (``scan.ordered_sum``): the same run gives the same numbers."""
         stats = self.integrate_span(dt, 0, self.n_fluid)
         stats[0], stats[1] = ti.sqrt(stats[0]), ti.sqrt(stats[1])
+        stats[2] = ordered_sum(self._compression, self.n_fluid, self.sum_block, self.partial_sums)
         for k in ti.static(range(7)):
             out[k] = stats[k]
 
     @ti.func
+    def _compression(self, i):
+        """max(rho_i / rho0 - 1, 0): the density error of fluid particle i."""
+        return ti.max(self.state.rho[i] / self.rho0 - 1.0, 0.0)
+
+    @ti.func
     def integrate_span(self, dt, lo, hi):
         """``integrate_pass`` for fluid particles lo..hi-1; returns the reduction with
-        v_max and a_max squared."""
+        v_max and a_max squared (and no compression sum)."""
         s = self.state
-        v_max, a_max, err_sum, err_max, bad, outside, moved = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        v_max, a_max, err_max, bad, outside, moved = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         margin = self.support
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(lo, hi):
@@ -571,10 +415,8 @@ class Solver:
                 ti.atomic_max(a_max, a2)
             else:
                 bad += 1.0
-            err = ti.max(s.rho[i] / self.rho0 - 1.0, 0.0)
-            err_sum += err
-            ti.atomic_max(err_max, err)
+            ti.atomic_max(err_max, self._compression(i))
             for d in ti.static(range(self.dim)):
                 if not (-margin <= x[d] <= self.tank[d] + margin):
                     outside += 1.0
-        return ti.Vector([v_max, a_max, err_sum, err_max, bad, outside, moved])
+        return ti.Vector([v_max, a_max, 0.0, err_max, bad, outside, moved])

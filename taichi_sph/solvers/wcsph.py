@@ -8,9 +8,7 @@ option ``eos = "linear"``.
 
 import taichi as ti
 
-from .odop import data_oriented
-from .solver import Solver
-from .team import share
+from .base import Solver
 
 
 @ti.func
@@ -26,13 +24,13 @@ def linear_pressure(rho, rho0, k, gamma):
 EQUATIONS_OF_STATE = {"tait": tait_pressure, "linear": linear_pressure}
 
 
-@data_oriented
+@ti.data_oriented
 class WCSPH(Solver):
     name = "wcsph"
     uses_sound_speed = True
 
-    def __init__(self, scene, state, boundary, deterministic: bool = True):
-        super().__init__(scene, state, boundary, deterministic)
+    def __init__(self, scene, state, boundary):
+        super().__init__(scene, state, boundary)
         w = scene.wcsph
         self.gamma = w.gamma
         self.eos = EQUATIONS_OF_STATE[w.eos]
@@ -45,9 +43,10 @@ class WCSPH(Solver):
     def neighbor_skin(self, scene) -> float:
         return scene.wcsph.neighbor_skin
 
-    def solve_pressure(self, dt: float) -> None:
-        """All done in the step's one kernel: the equation of state inside the density
-        pass (``_after_density``), then ``forces_pass``."""
+    def solve_pressure(self, dt: float) -> tuple:
+        """Nothing left: the equation of state ran in the density pass (``_after_density``)
+        and the pressure acceleration in ``forces_pass``, which read only the density."""
+        return dt, 0
 
     @ti.func
     def forces_pass(self, nu, nu_b, g_scale, dt):
@@ -63,22 +62,6 @@ class WCSPH(Solver):
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(lo, hi):
             s.a[i], self.a_p[i] = self.forces_at(i, nu, nu_b, g_scale)
-
-    @ti.func
-    def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
-        """The team step (team.py): lists rebuilt (the skin used up) or kept, density
-        and pressure, walls, forces, the integration."""
-        nu, nu_b, g_scale, dt = args[0], args[1], args[2], args[3]
-        if args[8]:  # the lists rebuilt (a run-time flag: one kernel for both)
-            self.team_lists_and_density(member, complete, p0, p1)
-        else:
-            self.team_density(complete, p0, p1)
-        self.team_walls(complete, p0, p1, g_scale)
-        for part in range(p0, p1):
-            lo, hi = share(part, self.team.size, self.n_fluid)
-            self.forces_span(nu, nu_b, g_scale, lo, hi)
-        self.team.barrier(complete)
-        self.team_integrate(member, complete, p0, p1, dt, out)
 
     @ti.func
     def pressure_pass(self, dt, g_scale):

@@ -15,12 +15,11 @@ from pathlib import Path
 import numpy as np
 import taichi as ti
 
-from .boundary import make_boundary
-from .colormap import QUANTITIES
-from .io import load_frame, read_frames
-from .odop import data_oriented
+from ..boundary import make_boundary
+from ..io import load_frame, read_frames
+from ..scene import parse_scene
+from .colors import QUANTITIES
 from .render import Renderer, quantity_label
-from .scene import parse_scene
 
 FRAME_BUDGET_S = 1.0 / 30.0  # wall time per frame spent stepping, so the window stays responsive
 MAX_SIM_PER_FRAME_S = 0.05  # never advance more than real time, and at most this much per frame
@@ -107,7 +106,7 @@ class LiveSession(Session):
             super().key(k)
 
     def restart(self, solver: str | None = None) -> None:
-        from .simulation import Simulation
+        from ..simulation import Simulation
 
         viscosity = self.sim.solver.viscosity
         self.next_solver = solver or self.next_solver
@@ -117,7 +116,7 @@ class LiveSession(Session):
         self.renderer.set_boundary(self.sim.state.x, self.sim.state.n_fluid)
 
     def _steps(self, n: int, wall_budget: float = float("inf"), sim_budget: float = float("inf")) -> float:
-        from .solver import Diverged
+        from ..solvers.base import Diverged
 
         sim, start, t0 = self.sim, time.perf_counter(), self.sim.t
         sim.solver.gravity_factor = self.gravity_factor
@@ -213,7 +212,7 @@ def load_run(run_dir) -> Run:
     return Run(path, scene, frames, summary)
 
 
-@data_oriented
+@ti.data_oriented
 class FrameFields:
     """One saved frame in Taichi fields, shaped like ParticleState's fluid part."""
 

@@ -122,7 +122,7 @@ def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
     dt, g = sim.dt, sv.gravity_scale
     delta = sv.delta(dt) if hasattr(sv, "delta") else 0.0
     runs = {
-        "grid rebuild": lambda: _grid_pass(sv),
+        "grid rebuild": lambda: _grid_pass(sv.grid, sv.state),
         "density": lambda: _density_pass(sv),
         "non-pressure forces": lambda: _nonpressure_pass(sv, sv.viscosity, sv.boundary_viscosity, g),
         "pressure (WCSPH: all; PCISPH: one iteration)": (
@@ -143,10 +143,8 @@ def pass_times(sim, repeats: int = PASS_REPEATS) -> dict:
     return out
 
 
-@ti.kernel
-def _grid_pass(sv: ti.template()):
-    s = sv.state
-    sv.grid.build_pass(s.x, s.n, sv.n_fluid, sv.grid.no_hook)
+def _grid_pass(grid, state) -> None:
+    grid.build(state.x, state.n, grid.n_moving[None])
 
 
 @ti.kernel
@@ -186,7 +184,7 @@ def _row(sim, steps: int, wall: float, sim_s: float, setup_s: float, rebuilds: i
 
 def measure(scene, solver: str, steps: int, warmup: int) -> dict:
     """Time ``steps`` steps after ``warmup`` (which includes compilation)."""
-    from .simulation import Simulation
+    from ..simulation import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(scene, solver=solver)
@@ -215,7 +213,7 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
 def measure_run(scene, solver: str, sim_time: float) -> dict:
     """The first ``sim_time`` simulated seconds, timed whole after the first step (which
     compiles); errors and iterations over every step."""
-    from .simulation import Simulation
+    from ..simulation import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(scene, solver=solver)
@@ -249,7 +247,7 @@ def add_front_error(row: dict, sim) -> None:
     """The surge front against Martin & Moyce (1952) as the validation bench measures it
     (``front_rms_pct``, ``front_rms_shifted_pct``: relative RMS over T = 0.8-3.0, i.e.
     t < 0.48 s here), where the run reached the window's end."""
-    from .bench_runs import WINDOW_T, add_front, dam_geometry
+    from .runs import WINDOW_T, add_front, dam_geometry
     from .validation import load_reference
 
     a, g = dam_geometry(sim.scene)
@@ -265,8 +263,8 @@ def run_perf(
 ) -> list[dict]:
     """One row per case and solver: a window of ``steps`` after ``warmup``, or with
     ``sim_time`` the whole first ``sim_time`` s (``measure_run``)."""
-    from .scene import load_scene
-    from .solver import Diverged
+    from ..scene import load_scene
+    from ..solvers.base import Diverged
 
     rows = []
     for case in cases:

@@ -8,8 +8,6 @@ minimum lands on the first entry and the maximum on the last.
 import numpy as np
 import taichi as ti
 
-from .odop import data_oriented
-
 TABLE_SIZE = 256
 
 
@@ -48,7 +46,7 @@ QUANTITIES = {  # name -> (label with unit, per-particle value)
 }
 
 
-@data_oriented
+@ti.data_oriented
 class ColorMap:
     def __init__(self, name: str = "viridis", n: int = TABLE_SIZE):
         self.name = name

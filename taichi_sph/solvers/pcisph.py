@@ -32,20 +32,18 @@ import math
 
 import taichi as ti
 
-from .odop import data_oriented
-from .smoothing import lattice_sums
-from .solver import Solver
-from .team import DENSITY_ERROR_SUMS, SHIFT_SUMS, share
+from ..scan import ordered_sum
+from ..smoothing import lattice_sums
+from .base import Solver
 
 
-@data_oriented
+@ti.data_oriented
 class PCISPH(Solver):
     name = "pcisph"
     uses_sound_speed = False  # the step is bounded by velocity and force only
-    iterates = True
 
-    def __init__(self, scene, state, boundary, deterministic: bool = True):
-        super().__init__(scene, state, boundary, deterministic)
+    def __init__(self, scene, state, boundary):
+        super().__init__(scene, state, boundary)
         self.params = scene.pcisph
         self.clamp = self.params.clamp_pressure
         self.warm = self.params.warm_start > 0
@@ -91,68 +89,57 @@ class PCISPH(Solver):
         beta = 2.0 * dt * dt * self.mass**2 / self.rho0**2
         return -1.0 / (beta * self.prototype)
 
-    def solve_pressure(self, dt: float) -> None:
-        """The step's first kernel set the starting p (``_after_density``) and made the first
-        prediction (``forces_pass``); each call of ``_iterate`` is one iteration. With
-        every pass on one thread (small scenes on the CPU) the loop runs in one kernel."""
+    def solve_pressure(self, dt: float) -> tuple:
+        """The predict-correct loop (``predict_correct``); a solve that ``redo_at_half_dt``
+        rejects is thrown away and the step started again at half the dt (nothing has
+        moved yet: x and v are as they were). Returns (dt taken, redos)."""
+        retries, self.redone_iterations = 0, 0
+        self.predict_correct(dt)
+        while self.redo_at_half_dt(retries):
+            retries += 1
+            dt *= 0.5
+            self._restart(self.viscosity, self.boundary_viscosity, self.gravity_scale, dt)
+            self.predict_correct(dt)
+        return dt, retries
+
+    def predict_correct(self, dt: float) -> None:
+        """The step's first kernel set the starting p (``_after_density``) and made the
+        first prediction (``forces_pass``); each ``_iterate`` is one iteration, until the
+        density error is at most the tolerance and ``min_iterations`` ran, or
+        ``max_iterations`` did."""
         tol = self.params.tolerance / 100.0
         delta = self.delta(dt)
         lo, hi = self.params.min_iterations, self.params.max_iterations
-        g_scale = self.gravity_scale
-        if self.grid.serial_passes:
-            out = self._stats_out
-            self._iterate_in_kernel(delta, dt, g_scale, tol, lo, hi, out)
-            iterations, error, self.last_shift_sq = int(out[0]), float(out[1]), float(out[2])
-        else:
-            iterations = 0
-            error = self._measure(delta) if self.params.final_check else math.inf
-            while (error > tol or iterations < lo) and iterations < hi:
-                error = self._iterate(delta, dt, g_scale)
-                iterations += 1
-            if self.checks_shift:
-                self.last_shift_sq = self._max_shift_sq()
+        iterations = 0
+        error = self._measure(delta) if self.params.final_check else math.inf
+        while (error > tol or iterations < lo) and iterations < hi:
+            error = self._iterate(delta, dt, self.gravity_scale)
+            iterations += 1
+        if self.checks_shift:
+            self.last_shift_sq = self._max_shift_sq()
         self.last_iterations, self.last_error = iterations, error
         self.last_converged = error <= tol
 
-    def team_loop_args(self, dt: float) -> tuple:
-        """The team step runs the whole step (team.py): lists (rebuilt every step: no
-        skin), forces, the loop with these (delta, tolerance, min and max iterations),
-        its redos at half dt (``redo_at_half_dt``'s rule; the lists are not rebuilt, x
-        has not moved) and the integration."""
-        p = self.params
-        return self.delta(dt), p.tolerance / 100.0, p.min_iterations, p.max_iterations
-
-    def after_team_step(self, dt: float) -> tuple:
-        """The loop's outcome from out[7:12] = the last solve's iterations, error and
-        largest |x* - x|^2, the redos, and the iterations of the solves redone."""
-        out = self._stats_out
-        self.last_iterations, self.last_error, self.last_shift_sq = int(out[7]), float(out[8]), float(out[9])
-        self.last_converged = self.last_error <= self.params.tolerance / 100.0
-        retries, self.redone_iterations = int(out[10]), int(out[11])
-        return dt * 0.5**retries, retries
-
     def redo_at_half_dt(self, retries: int) -> bool:
-        """After a solve that ended above the tolerance at ``max_iterations``, or whose
-        prediction moved a particle more than ``max_shift`` h: redo the step with the
-        fluid's pressure reset to 0 and half the dt, up to ``step_retries`` times (the
-        prediction moved no particle, so nothing else is undone)."""
-        if not retries:
-            self.redone_iterations = 0
+        """Whether the solve just done is rejected, after ``retries`` redos: it ended above
+        the tolerance at ``max_iterations``, or its prediction moved a particle more than
+        ``max_shift`` h; at most ``step_retries`` times."""
         overshot = self.checks_shift and self.last_shift_sq > self.max_shift_sq
         if (self.last_converged and not overshot) or retries >= self.max_retries:
             return False
         self.redone_iterations += self.last_iterations
-        if self.warm:  # (without, the density pass resets p anyway)
-            self._zero_pressure()
         return True
 
     @ti.kernel
-    def _zero_pressure(self):
+    def _restart(self, nu: float, nu_b: float, g_scale: float, dt: float):
+        """A redo's start: fluid pressure 0 (as Algorithm 1 starts), then ``forces_pass``
+        at the new dt."""
         self.zero_pressure_pass(0, self.n_fluid)
+        self.forces_pass(nu, nu_b, g_scale, dt)
 
     @ti.func
     def zero_pressure_pass(self, lo, hi):
-        """Fluid pressure 0 for particles lo..hi-1 (a redo's start with the warm start)."""
+        """Fluid pressure 0 for particles lo..hi-1."""
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(lo, hi):
             self.state.p[i] = 0.0
@@ -202,23 +189,6 @@ class PCISPH(Solver):
         return self.iteration(delta, dt, g_scale)
 
     @ti.kernel
-    def _iterate_in_kernel(
-        self, delta: float, dt: float, g_scale: float, tol: float, lo: ti.i32, hi: ti.i32, out: ti.types.ndarray()
-    ):
-        """The loop of ``solve_pressure`` as one serial task; out[0:3] = iterations,
-        error, largest |x* - x|^2 (0 where not checked)."""
-        iterations, error = 0, ti.math.inf
-        if ti.static(self.params.final_check):
-            error = self.measure(delta)
-        while (error > tol or iterations < lo) and iterations < hi:
-            error = self.iteration(delta, dt, g_scale)
-            iterations += 1
-        shift_sq = 0.0
-        if ti.static(self.checks_shift):
-            shift_sq = self.max_shift_sq_pass(0, self.n_fluid)
-        out[0], out[1], out[2] = iterations, error, shift_sq
-
-    @ti.kernel
     def _max_shift_sq(self) -> float:
         return self.max_shift_sq_pass(0, self.n_fluid)
 
@@ -251,16 +221,17 @@ class PCISPH(Solver):
     @ti.func
     def measure(self, delta):
         """rho* at x*, p += delta (rho* - rho0); the density error: max or mean over
-        fluid of max(rho*/rho0 - 1, 0)."""
-        return self.density_error(self.correct_pass(delta, 0, self.n_fluid))
+        fluid of max(rho*/rho0 - 1, 0), the mean summed in a fixed order, so that the
+        loop stops after the same iterations in every run."""
+        error = self.correct_pass(delta, 0, self.n_fluid)
+        if ti.static(self.params.error_measure == "mean"):
+            n = self.n_fluid
+            error = ordered_sum(self._predicted_compression, n, self.sum_block, self.partial_sums) / ti.max(n, 1)
+        return error
 
     @ti.func
-    def density_error(self, err):
-        """The loop's error from the sum and max of the compression over fluid."""
-        error = err[0] / ti.max(self.n_fluid, 1)
-        if ti.static(self.params.error_measure == "max"):
-            error = err[1]
-        return error
+    def _predicted_compression(self, i):
+        return ti.max(self.rho_pred[i] / self.rho0 - 1.0, 0.0)
 
     @ti.func
     def _p_over_rho2(self, j):
@@ -292,8 +263,8 @@ class PCISPH(Solver):
     @ti.func
     def correct_pass(self, delta, lo, hi):
         """rho* at x* by the shared density pass, then p += delta (rho* - rho0) (eq. 9);
-        the sum and max over fluid lo..hi-1 of max(rho*/rho0 - 1, 0)."""
-        err_sum, err_max = 0.0, 0.0
+        returns the max over fluid lo..hi-1 of max(rho*/rho0 - 1, 0)."""
+        err_max = 0.0
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(lo, hi):
             rho_pred, _ = self.density_at(i, self.x_pred)
@@ -305,94 +276,5 @@ class PCISPH(Solver):
             if ti.static(self.clamp):
                 p = ti.max(p, 0.0)
             self.state.p[i] = p
-            e = ti.max(rho_err / self.rho0, 0.0)
-            err_sum += e
-            ti.atomic_max(err_max, e)
-        return ti.Vector([err_sum, err_max])
-
-    # --- the step run by a team (team.py, Solver.team_*) ------------------------
-    @ti.func
-    def team_body(self, member, complete, p0, p1, args: ti.template(), out: ti.template()):
-        nu, nu_b, g_scale, dt = args[0], args[1], args[2], args[3]
-        delta, tol, it_min, it_max = args[4], args[5], args[6], args[7]  # (args[8], rebuild: always, no skin)
-        self.team_lists_and_density(member, complete, p0, p1)
-        dt_try, delta_try = dt, delta
-        retries, redone = 0, 0
-        iterations, error, shift_sq = 0, 0.0, 0.0
-        while True:  # each pass inlined once: the kernel compiles in a third of the time
-            if retries > 0:  # a redo: fluid pressure 0, as redo_at_half_dt sets it
-                self.team.each_share(complete, p0, p1, self.n_fluid, self.zero_pressure_pass)
-            if ti.static(self.warm):
-                self.team_walls(complete, p0, p1, g_scale)
-            # (a redo computes the non-pressure acceleration again: x and v are as they were)
-            self._team_first_prediction(complete, p0, p1, nu, nu_b, g_scale, dt_try)
-            iterations, error, shift_sq = self._team_solve(
-                complete, p0, p1, delta_try, dt_try, g_scale, tol, it_min, it_max
-            )
-            done = error <= tol
-            if ti.static(self.checks_shift):
-                done = done and not shift_sq > self.max_shift_sq
-            if done or retries >= self.max_retries:
-                break
-            retries += 1
-            redone += iterations
-            dt_try *= 0.5
-            delta_try *= 4.0  # delta ~ 1 / dt^2 (eq. 8)
-        self.team_integrate(member, complete, p0, p1, dt_try, out)
-        if member == 0:
-            out[7], out[8], out[9], out[10], out[11] = iterations, error, shift_sq, retries, redone
-
-    @ti.func
-    def _team_first_prediction(self, complete, p0, p1, nu, nu_b, g_scale, dt):
-        for part in range(p0, p1):
-            lo, hi = share(part, self.team.size, self.n_fluid)
-            self.first_prediction_pass(nu, nu_b, g_scale, dt, lo, hi)
-        self.team.barrier(complete)
-
-    @ti.func
-    def _team_solve(self, complete, p0, p1, delta, dt, g_scale, tol, it_min, it_max):
-        """``solve_pressure``'s loop: (iterations, error, largest |x* - x|^2 or 0)."""
-        iterations, error = 0, ti.math.inf
-        if ti.static(self.params.final_check):  # measure, then (walls, predict, measure) per iteration
-            iterations = -1
-            while True:
-                if iterations >= 0:
-                    self.team_walls(complete, p0, p1, g_scale)
-                    self._team_predict(complete, p0, p1, dt)
-                error = self._team_measure(complete, p0, p1, delta)
-                iterations += 1
-                if not ((error > tol or iterations < it_min) and iterations < it_max):
-                    break
-        else:
-            while (error > tol or iterations < it_min) and iterations < it_max:
-                error = self._team_measure(complete, p0, p1, delta)
-                self.team_walls(complete, p0, p1, g_scale)
-                self._team_predict(complete, p0, p1, dt)
-                iterations += 1
-        shift_sq = 0.0
-        if ti.static(self.checks_shift):
-            team = self.team
-            for part in range(p0, p1):
-                lo, hi = share(part, team.size, self.n_fluid)
-                team.sums[part, SHIFT_SUMS] = self.max_shift_sq_pass(lo, hi)
-            team.barrier(complete)
-            shift_sq = team.largest(SHIFT_SUMS)
-        return iterations, error, shift_sq
-
-    @ti.func
-    def _team_predict(self, complete, p0, p1, dt):
-        for part in range(p0, p1):
-            lo, hi = share(part, self.team.size, self.n_fluid)
-            self.predict_pass(dt, lo, hi)
-        self.team.barrier(complete)
-
-    @ti.func
-    def _team_measure(self, complete, p0, p1, delta):
-        """``measure``: each share's sum and max, combined in share order by every member."""
-        team, k = self.team, DENSITY_ERROR_SUMS
-        for part in range(p0, p1):
-            lo, hi = share(part, team.size, self.n_fluid)
-            err = self.correct_pass(delta, lo, hi)
-            team.sums[part, k], team.sums[part, k + 1] = err[0], err[1]
-        team.barrier(complete)
-        return self.density_error(ti.Vector([team.total(k), team.largest(k + 1)]))
+            ti.atomic_max(err_max, ti.max(rho_err / self.rho0, 0.0))
+        return err_max

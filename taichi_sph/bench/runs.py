@@ -15,8 +15,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .io import atomic_write, write_json
-from .scene import load_scene
+from ..io import atomic_write, write_json
+from ..scene import load_scene
 from .validation import (
     GATE_SHIFT_T,
     binned_profile,
@@ -86,7 +86,7 @@ class Case:
 # --- one run ----------------------------------------------------------------------
 def run_case(case: Case, row_id: int) -> tuple[dict, object]:
     """Run one case to its end or to the health check's verdict; returns (row, sim)."""
-    from .simulation import Diverged, Simulation
+    from ..simulation import Diverged, Simulation
 
     scene = load_scene(case.scene, case.overrides)
     sim = Simulation(scene, solver=case.solver)
@@ -288,7 +288,7 @@ class Bench:
 
     def initial_dt(self, solver: str, radius: float) -> float:
         """s: the adaptive step the dam break starts with (fluid at rest, acceleration g)."""
-        from .simulation import Simulation
+        from ..simulation import Simulation
 
         for r in self.rows:
             if (r["group"], r["solver"], r["radius_m"]) == ("accuracy", solver, radius):

@@ -27,9 +27,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__
-from .bench_runs import COLUMNS, GROUPS, PLANS, SCHEMA, Bench, Plan
-from .scene import SceneError
+from .. import __version__
+from ..scene import SceneError
+from .runs import COLUMNS, GROUPS, PLANS, SCHEMA, Bench, Plan
 
 __all__ = ["COLUMNS", "GROUPS", "PLANS", "SCHEMA", "Plan", "main", "run_validation"]
 
@@ -116,7 +116,7 @@ def cpu_model() -> str:
 
 
 def gpu_name() -> str | None:
-    from .memory import nvidia_smi
+    from ..memory import nvidia_smi
 
     return nvidia_smi("name")
 
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def prepare_out(out: Path | None, force: bool) -> Path:
-    from .cli import InputError
+    from ..args import InputError
 
     out = out or Path("runs") / f"bench-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not out.is_dir():
@@ -152,7 +152,7 @@ def prepare_out(out: Path | None, force: bool) -> Path:
 
 
 def parse_groups(text: str | None) -> tuple[str, ...]:
-    from .cli import InputError
+    from ..args import InputError
 
     groups = tuple(g.strip() for g in text.split(",")) if text else GROUPS
     unknown = [g for g in groups if g not in GROUPS]
@@ -183,8 +183,8 @@ def run_perf_mode(args, out: Path, arch: str) -> int:
     import csv
     import json
 
+    from ..args import InputError
     from . import perf
-    from .cli import InputError
 
     cases = perf.QUICK_CASES if args.quick else tuple(perf.CASES)
     if args.cases:
@@ -208,9 +208,9 @@ def run_perf_mode(args, out: Path, arch: str) -> int:
 
 
 def report(results: dict, out: Path) -> None:
-    from . import bench_plots
+    from . import plots
 
-    charts = bench_plots.plot_all(results, out)
+    charts = plots.plot_all(results, out)
     print(f"\n{len(results['rows'])} runs in {results['elapsed_s']:.0f} s; wrote bench.csv, bench.json, "
           f"{', '.join(p.name for p in charts)} to {out}")  # fmt: skip
     for solver, s in results["summary"].items():
@@ -226,7 +226,8 @@ def _short(v):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, init_taichi, resolve_arch
+    from ..args import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError
+    from ..backend import init_taichi, resolve_arch
 
     args = build_parser().parse_args(argv)
     try:

@@ -16,7 +16,7 @@ import time
 import types
 
 from .camera import FreeCamera
-from .colormap import QUANTITIES
+from .colors import QUANTITIES
 from .session import LiveSession, ReplaySession, load_run
 
 EXIT_OK, EXIT_INPUT, EXIT_DIVERGED = 0, 2, 3
@@ -175,7 +175,7 @@ def run_window(sim, scene, args) -> int:
 
 def screenshot(sim, scene, args) -> int:
     """Run to the scene's sim_time without a window, then save one frame as PNG."""
-    from .solver import Diverged
+    from ..solvers.base import Diverged
 
     size = getattr(args, "size", None) or DEFAULT_SIZE
     try:
@@ -199,7 +199,7 @@ def screenshot(sim, scene, args) -> int:
 def build_parser():
     import argparse
 
-    from .cli import parse_size
+    from ..args import parse_size
 
     p = argparse.ArgumentParser(prog="taichi_sph view", description="Replay the saved frames of a run.")
     p.add_argument("run_dir", help="a run folder (with summary.json and frames/frame_NNNNNN.npz)")
@@ -218,22 +218,22 @@ def build_parser():
 
 
 def main(argv: list[str]) -> int:
-    from . import cli
+    from .. import backend
 
     args = build_parser().parse_args(argv)
     try:
         size = args.size
         run = load_run(args.run_dir)
-        arch = cli.resolve_arch(args.arch)
+        arch = backend.resolve_arch(args.arch)
     except (ValueError, OSError) as exc:
         print(f"taichi_sph: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    if not args.screenshot and not cli.display_available():
+    if not args.screenshot and not backend.display_available():
         print(
             "taichi_sph: error: no display for the viewer (use --screenshot PATH to render offscreen)", file=sys.stderr
         )
         return EXIT_INPUT
-    cli.init_taichi(arch)
+    backend.init_taichi(arch)
     start = args.frame if args.frame is not None else (-1 if args.screenshot else 0)
     session = ReplaySession(run, args.color, start)
     try:
