@@ -27,8 +27,9 @@ def resolve_arch(name: str) -> str:
     return "cuda" if name == "gpu" else name
 
 
-def init_taichi(arch: str, f64: bool = False, debug: bool = False) -> str:
-    """The only ti.init of the package; returns the arch Taichi actually runs on."""
+def init_taichi(arch: str, f64: bool = False, debug: bool = False, cpu_threads: int | None = None) -> str:
+    """The only ti.init of the package; returns the arch Taichi actually runs on. The CPU
+    uses Taichi's default thread count (every core) unless ``cpu_threads`` is given."""
     os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
     import taichi as ti
 
@@ -38,6 +39,7 @@ def init_taichi(arch: str, f64: bool = False, debug: bool = False) -> str:
         default_fp=ti.f64 if f64 else ti.f32,
         offline_cache=True,
         log_level=ti.WARN if not debug else ti.INFO,
+        **({"cpu_max_num_threads": cpu_threads} if cpu_threads else {}),
     )
     actual = ti.lang.impl.current_cfg().arch  # (the public way to read the arch in use)
     actual = {ti.cpu: "cpu", ti.x64: "cpu", ti.cuda: "cuda", ti.vulkan: "vulkan"}.get(actual, str(actual))

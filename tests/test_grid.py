@@ -162,3 +162,23 @@ def test_exclusive_scan_matches_the_running_sum():
         want = np.concatenate([[0], np.cumsum(values[:n])])
         np.testing.assert_array_equal(dst.to_numpy()[: n + 1], want, err_msg=f"n = {n}")
         np.testing.assert_array_equal(src.to_numpy(), values)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_parallel_sort_orders_every_slot_as_the_serial_sort(dim, monkeypatch):
+    """The sort of large tables (and of every GPU): counted in parallel, each slot then
+    put in particle order, gives the one-thread sort's order bit for bit, walls and
+    lists included; forced here on a small set by lowering the serial sort's limit."""
+    from taichi_sph import grid as grid_module
+
+    rng = np.random.default_rng(40 + dim)
+    X = rng.uniform(-0.02, 0.32, (3000, dim))  # some outside the hashing box's domain
+    serial, parallel = [], []
+    want = neighbour_sets(X, dim, n_moving=2500, grids=serial)
+    monkeypatch.setattr(grid_module, "SERIAL_SORT_MAX", 0)
+    got = neighbour_sets(X, dim, n_moving=2500, grids=parallel)
+    assert serial[0].serial_sort and not parallel[0].serial_sort
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+    for name in ("start", "sorted_id", "n_neighbors", "neighbors"):
+        np.testing.assert_array_equal(getattr(parallel[0], name).to_numpy(), getattr(serial[0], name).to_numpy(), name)

@@ -3,7 +3,7 @@ run) give consistent rows; no timing is asserted (benchmarks are not tests)."""
 
 import pytest
 
-from taichi_sph.bench import perf
+from taichi_sph.bench import peer, perf
 from taichi_sph.memory import estimate
 from taichi_sph.scene import load_scene
 
@@ -48,22 +48,22 @@ def test_whole_run_row_counts_every_step(scene):
     assert row["pcisph_nonconverged_steps"] == 0
     perf.format_row({"case": "still", **row})
     as_case = {**row, "case": "2d_5k"}  # printed beside both peers' numbers
-    perf.add_peer_columns(as_case)
-    assert "issue's peer" in perf.format_row(as_case) and "peer here" in perf.format_row(as_case)
+    peer.add_peer_columns(as_case)
+    assert "peer target" in perf.format_row(as_case) and "peer timed" in perf.format_row(as_case)
 
 
 def test_peer_columns_give_both_ratios():
-    """A row gets the issue's peer numbers and the peer measured here, each with its
+    """A row gets the peer's target numbers and the peer as timed, each with its
     ratios; a PCISPH row also gets the peer's DFSPH (its best solver) wall time."""
     row = {"case": "2d_5k", "solver": "pcisph", "particle_steps_per_s": 2.0e6, "wall_s_per_sim_s": 5.0}
-    perf.add_peer_columns(row)
-    for prefix, ratio, table in (("peer", "speedup", perf.PEER), ("peer_here", "speedup_here", perf.PEER_HERE)):
+    peer.add_peer_columns(row)
+    for prefix, ratio, table in (("peer", "speedup", peer.PEER), ("peer_here", "speedup_here", peer.PEER_HERE)):
         wall, particle_steps = table[("2d_5k", "pcisph")]
         assert row[f"{ratio}_particle_steps"] == pytest.approx(2.0e6 / particle_steps)
         assert row[f"{ratio}_wall_per_sim_s"] == pytest.approx(wall / 5.0)
         assert row[f"{prefix}_dfsph_wall_s_per_sim_s"] == table[("2d_5k", "dfsph")][0]
     wcsph = {"case": "2d_5k", "solver": "wcsph", "particle_steps_per_s": 2.0e6, "wall_s_per_sim_s": 5.0}
-    perf.add_peer_columns(wcsph)
+    peer.add_peer_columns(wcsph)
     assert "peer_here_particle_steps_per_s" in wcsph and "peer_dfsph_wall_s_per_sim_s" not in wcsph
 
 
@@ -94,14 +94,14 @@ def test_front_error_where_the_run_covers_the_window():
 def test_peer_front_beside_ours():
     """The peer's front error of the same solver; a PCISPH row also its DFSPH's."""
     pcisph = {"case": "3d_21k", "solver": "pcisph"}
-    perf.add_peer_front(pcisph)
-    assert (pcisph["peer_front_rms_pct"], pcisph["peer_front_rms_shifted_pct"]) == perf.PEER_FRONT[("3d_21k", "pcisph")]
-    assert pcisph["peer_dfsph_front_rms_pct"] == perf.PEER_FRONT[("3d_21k", "dfsph")][0]
+    peer.add_peer_front(pcisph)
+    assert (pcisph["peer_front_rms_pct"], pcisph["peer_front_rms_shifted_pct"]) == peer.PEER_FRONT[("3d_21k", "pcisph")]
+    assert pcisph["peer_dfsph_front_rms_pct"] == peer.PEER_FRONT[("3d_21k", "dfsph")][0]
     wcsph = {"case": "3d_21k", "solver": "wcsph"}
-    perf.add_peer_front(wcsph)
+    peer.add_peer_front(wcsph)
     assert "peer_front_rms_pct" in wcsph and "peer_dfsph_front_rms_pct" not in wcsph
     none = {"case": "2d_20k", "solver": "pcisph"}
-    perf.add_peer_front(none)
+    peer.add_peer_front(none)
     assert none == {"case": "2d_20k", "solver": "pcisph"}
 
 
@@ -112,5 +112,5 @@ def test_whole_dam_break_run_reports_its_front():
     row = perf.measure_run(coarse, "wcsph", sim_time=0.5)
     assert 0.0 < row["front_rms_pct"] < 25.0 and 0.0 < row["front_rms_shifted_pct"] < 25.0
     as_case = {**row, "case": "2d_5k", "status": "ok"}
-    perf.add_peer_front(as_case)
+    peer.add_peer_front(as_case)
     assert "front rms=" in perf.format_row(as_case) and "peer front" in perf.format_row(as_case)

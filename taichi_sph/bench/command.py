@@ -1,4 +1,4 @@
-"""``python -m taichi_sph bench``: the validation bench (issue 5).
+"""``python -m taichi_sph bench``: the validation bench, and with ``--perf`` the throughput cases.
 
 One process, one Taichi runtime, four groups of runs on the 2D scenes:
 
@@ -12,10 +12,10 @@ One process, one Taichi runtime, four groups of runs on the 2D scenes:
   (per-step maximum of rho / rho0 - 1, averaged over the run) exceeds 3 %.
 
 Writes ``bench.csv`` and ``bench.json`` after every run (an interrupted bench keeps what
-it measured) and the charts of :mod:`taichi_sph.bench_plots` at the end. The schema is
+it measured) and the charts of :mod:`taichi_sph.bench.plots` at the end. The schema is
 documented in the README ("Validation and benchmarks"); :data:`COLUMNS` is its row.
 This module is the command line, the table and the machine record; the runs live in
-:mod:`taichi_sph.bench_runs`.
+:mod:`taichi_sph.bench.runs`.
 """
 
 from __future__ import annotations
@@ -130,11 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", default="auto", help="Taichi backend: auto|cpu|gpu|cuda|vulkan (auto: cuda if present)")
     p.add_argument("--only", metavar="GROUPS", help=f"comma-separated subset of {','.join(GROUPS)}")
     p.add_argument("--replot", type=Path, metavar="DIR", help="redraw the charts from DIR/bench.json and exit")
-    p.add_argument("--perf", action="store_true", help="throughput: the dam breaks of issue 7 beside SPlisHSPlasH")
+    p.add_argument("--perf", action="store_true", help="throughput: the dam breaks beside SPlisHSPlasH 2.19")
+    p.add_argument(
+        "--threads", type=int, metavar="N", help="--perf: CPU threads (default: Taichi's, every core); 1 for scaling"
+    )
     p.add_argument("--steps", type=int, default=200, help="--perf: timed steps per case (after 20 warm-up steps)")
     p.add_argument("--sim-time", type=float, metavar="S", help="--perf: time each case's first S simulated s whole")
     p.add_argument(
-        "--cases", metavar="CASES", help="--perf: comma-separated subset of 2d_5k,2d_20k,3d_21k,3d_101k,3d_200k"
+        "--cases", metavar="CASES", help="--perf: comma-separated subset of 2d_5k,2d_20k,3d_21k,3d_101k,3d_200k,3d_1m"
     )
     return p
 
@@ -186,7 +189,7 @@ def run_perf_mode(args, out: Path, arch: str) -> int:
     from ..args import InputError
     from . import perf
 
-    cases = perf.QUICK_CASES if args.quick else tuple(perf.CASES)
+    cases = perf.QUICK_CASES if args.quick else tuple(c for c in perf.CASES if arch != "cpu" or c not in perf.GPU_CASES)
     if args.cases:
         cases = tuple(c.strip() for c in args.cases.split(","))
         unknown = [c for c in cases if c not in perf.CASES]
@@ -195,6 +198,8 @@ def run_perf_mode(args, out: Path, arch: str) -> int:
                 f"--cases {args.cases}: unknown case {', '.join(unknown)} (known: {', '.join(perf.CASES)})"
             )
     rows = perf.run_perf(cases, steps=args.steps, sim_time=args.sim_time)
+    for row in rows:
+        row["cpu_threads"] = args.threads or os.cpu_count()
     doc = {"schema": "taichi_sph.perf/1", "machine": machine_info(arch), "rows": rows}
     (out / "perf.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
     flat = [{k: v for k, v in r.items() if not isinstance(v, dict)} for r in rows]
@@ -244,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     except (InputError, SceneError, OSError, ValueError) as exc:
         print(f"taichi_sph bench: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    arch = init_taichi(arch)
+    arch = init_taichi(arch, cpu_threads=args.threads)
     try:
         if args.perf:
             return run_perf_mode(args, out, arch)

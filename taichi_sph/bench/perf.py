@@ -1,12 +1,13 @@
 """Throughput of the solvers: ``python -m taichi_sph bench --perf``.
 
-For each case (the dam breaks of issue 7 at 2D 5k/20k and 3D 21k/101k/200k fluid particles)
+For each case (the dam breaks at 2D 5k/20k and 3D 21k/101k/200k fluid particles, and
+3D 1M where a GPU runs them)
 and solver: compile and warm up, then time a fixed number of steps, split by pass
 (grid rebuild, density, non-pressure forces, pressure solve, integrate/health); report
 particle-steps/s (PCISPH counting a whole step with all its iterations), wall seconds
 per simulated second, and the bytes per particle of every Taichi field. The peer's
-numbers are printed beside ours twice: as issue 7 gives them (SPlisHSPlasH 2.19 on a 2-core
-machine) and as we measured the same peer on this one (``PEER_HERE``).
+numbers (SPlisHSPlasH 2.19, ``peer.py``) are printed beside ours twice: the target
+numbers for a 2-core machine, and the peer as timed on a named machine.
 
 With ``--sim-time S`` each case instead runs its first S simulated seconds whole, as the
 peer's numbers were taken (1 s): the per-step cost grows as the column spreads and
@@ -22,78 +23,18 @@ import time
 import numpy as np
 import taichi as ti
 
+from .peer import PEER_ERROR, PEER_SOURCES, add_peer_columns, add_peer_front
+
 CASES = {  # name: (scene, particle radius in m)
     "2d_5k": ("dam_break_2d", 0.005),
     "2d_20k": ("dam_break_2d", 0.0025),
     "3d_21k": ("dam_break", 0.011),
     "3d_101k": ("dam_break", 0.00665),
-    "3d_200k": ("dam_break", 0.0053),  # 207,646: the top of the issue's 5k-200k scaling range (no peer numbers)
+    "3d_200k": ("dam_break", 0.0053),  # 207,646 particles
+    "3d_1m": ("dam_break", 0.0031),  # 988,000 particles, on a GPU only
 }
+GPU_CASES = ("3d_1m",)  # run where the backend is a GPU (the full sweep on the CPU leaves them out)
 QUICK_CASES = ("2d_5k", "3d_21k")
-PEER = {  # (case, solver): (wall s per simulated s, particle-steps/s) of SPlisHSPlasH 2.19
-    ("2d_5k", "wcsph"): (18.8, 2.95e6),
-    ("2d_5k", "pcisph"): (6.7, 1.16e6),
-    ("2d_5k", "dfsph"): (4.0, 1.80e6),
-    ("2d_20k", "wcsph"): (147.0, 3.02e6),
-    ("2d_20k", "pcisph"): (68.3, 1.05e6),
-    ("3d_21k", "wcsph"): (94.0, 1.10e6),
-    ("3d_21k", "pcisph"): (28.5, 0.57e6),
-    ("3d_21k", "dfsph"): (16.1, 0.90e6),
-    ("3d_101k", "wcsph"): (773.0, 1.07e6),
-    ("3d_101k", "pcisph"): (257.0, 0.52e6),
-}
-# The same peer timed on this machine (docs/peer/TIMING.md), in turn with our runs so that
-# both see the same drift of the VM: OpenMP on both cores with its threads spinning (its
-# faster setting here), each case's whole first second (3D 101k WCSPH: the first 0.25 s),
-# its defaults but the dt caps below; the fastest of its timings: (wall s per simulated s,
-# particle-steps/s). Per step it is 1.2-1.7x slower here than the issue's numbers give
-# (DFSPH at 2D 5k: 2.0x), and its PCISPH and DFSPH take 1.8-2.2x the issue's steps per
-# simulated second (with its default CFL factor, 0.5). Its wall sheet 2r from the first
-# fluid row (SHEET_GAP=2; re-timed at 3r, its fluid at rest: no faster beyond the drift).
-PEER_HERE = {
-    ("2d_5k", "wcsph"): (27.2, 2.24e6),
-    ("2d_5k", "pcisph"): (15.7, 0.97e6),
-    ("2d_5k", "dfsph"): (14.5, 0.88e6),
-    ("2d_20k", "wcsph"): (248.7, 1.96e6),
-    ("2d_20k", "pcisph"): (181.8, 0.71e6),
-    ("3d_21k", "wcsph"): (156.2, 0.77e6),
-    ("3d_21k", "pcisph"): (102.4, 0.36e6),
-    ("3d_21k", "dfsph"): (45.6, 0.64e6),
-    ("3d_101k", "wcsph"): (1489.6, 0.63e6),  # the first 0.25 s
-    ("3d_101k", "pcisph"): (915.1, 0.30e6),
-}
-# SPlisHSPlasH 2.19.0 (pysplishsplash) on this 2-core machine over 1 s of the same dam
-# breaks (its Akinci walls are one sheet; WCSPH's dt capped at our acoustic bound, the
-# others at 1 ms; scripts and notes in docs/peer/): per-step mean and max compression
-# in %, step-averaged, and its mean dt in s. Wall sheet at 2r, as PEER_HERE (at 3r the 3D
-# DFSPH's step-max is 0.26-0.28 %, the others within 0.1 point: docs/peer/TIMING.md).
-PEER_ERROR = {
-    ("2d_5k", "wcsph"): (0.091, 3.51, 8.2e-5),
-    ("2d_5k", "pcisph"): (0.135, 1.12, 3.4e-4),
-    ("2d_5k", "dfsph"): (0.011, 0.17, 3.9e-4),
-    ("2d_20k", "wcsph"): (0.095, 2.42, 4.1e-5),
-    ("2d_20k", "pcisph"): (0.087, 0.82, 1.6e-4),
-    ("3d_21k", "wcsph"): (0.083, 6.97, 1.8e-4),
-    ("3d_21k", "pcisph"): (0.050, 0.59, 6.3e-4),
-    ("3d_21k", "dfsph"): (0.011, 0.42, 7.4e-4),
-}
-# Its surge front over the first 0.55 s of the same scenes, untimed (run_case.py with
-# FRONT_DT=0.005, front_error as in the validation bench: T = 0.8-3.0 against Martin & Moyce):
-# relative RMS in %, unshifted and with the gate's shift. Its wall sheet 3r from the first
-# fluid row, so that its fluid starts at rest as ours does; at SPlisHSPlasH's usual 2r the
-# fluid starts 12-14 % compressed at the walls and its WCSPH and 3D DFSPH columns burst
-# (fronts 64-85 %: docs/peer/TIMING.md). Re-timed at 3r it was no faster beyond the drift;
-# at 3r its PCISPH diverges at 2D 20k (t = 0.038 s).
-PEER_FRONT = {
-    ("2d_5k", "wcsph"): (13.3, 3.6),
-    ("2d_5k", "pcisph"): (13.2, 3.2),
-    ("2d_5k", "dfsph"): (13.2, 3.4),
-    ("3d_21k", "wcsph"): (8.4, 4.0),
-    ("3d_21k", "pcisph"): (6.7, 3.9),
-    ("3d_21k", "dfsph"): (7.7, 3.2),
-}
-# the peer's numbers beside ours: (row key prefix, ratio key prefix, printed label, table)
-PEER_SOURCES = (("peer", "speedup", "issue's peer", PEER), ("peer_here", "speedup_here", "peer here", PEER_HERE))
 PASS_REPEATS = 20
 
 
@@ -288,31 +229,6 @@ def run_perf(
             rows.append(row)
             log(format_row(row))
     return rows
-
-
-def add_peer_columns(row: dict) -> None:
-    """The peer's speed beside ours: as the issue gives it (``peer_*``) and as measured
-    here (``peer_here_*``), with the ratios; a PCISPH row also gets the peer's DFSPH
-    wall time per simulated second (``peer_dfsph_*``, ``peer_here_dfsph_*``)."""
-    case, solver = row["case"], row["solver"]
-    for prefix, ratio, _, table in PEER_SOURCES:
-        if (case, solver) in table:
-            wall, particle_steps = table[(case, solver)]
-            row[f"{prefix}_wall_s_per_sim_s"], row[f"{prefix}_particle_steps_per_s"] = wall, particle_steps
-            row[f"{ratio}_particle_steps"] = row["particle_steps_per_s"] / particle_steps
-            row[f"{ratio}_wall_per_sim_s"] = wall / row["wall_s_per_sim_s"]
-        if solver == "pcisph" and (case, "dfsph") in table:
-            row[f"{prefix}_dfsph_wall_s_per_sim_s"] = table[(case, "dfsph")][0]
-
-
-def add_peer_front(row: dict) -> None:
-    """The peer's front error beside ours (``peer_front_rms_pct`` and its shifted twin);
-    a PCISPH row also gets the peer's DFSPH front (``peer_dfsph_front_rms_pct``, ...)."""
-    case, solver = row["case"], row["solver"]
-    peers = [(solver, "peer_front")] + ([("dfsph", "peer_dfsph_front")] if solver == "pcisph" else [])
-    for peer_solver, prefix in peers:
-        if (case, peer_solver) in PEER_FRONT:
-            row[f"{prefix}_rms_pct"], row[f"{prefix}_rms_shifted_pct"] = PEER_FRONT[(case, peer_solver)]
 
 
 def format_row(r: dict) -> str:
