@@ -47,7 +47,7 @@ import numpy as np
 import taichi as ti
 
 from .grid_layout import DOMAIN_MARGIN, SCAN_BLOCK, box_cells, cell_size, table_size
-from .scan import clear_span, exclusive_scan, scan_span
+from .scan import clear_span, exclusive_scan, scan_span, working_prefix_sum
 
 HASH_PRIMES = (73856093, 19349663, 83492791)
 # Table slots up to which the CPU sorts on one thread: a parallel loop costs a thread-pool
@@ -57,18 +57,6 @@ SERIAL_SORT_MAX = 1 << 22
 # reason (docs/performance.md has the measurement).
 SERIAL_PASSES_MAX = 12_000
 LIST_PAD = 8  # f32 lanes of the CPU's AVX2 vectors, the width LLVM gives the list loops
-
-
-def working_prefix_sum(length: int):
-    """Taichi's PrefixSumExecutor for ``length`` slots, if it sums ones right on this
-    backend, else None. On Vulkan it scans subgroup by subgroup and assumes their width:
-    on Mesa's llvmpipe it returned 3 for the sum of a 2D dam break's 1,906 counts."""
-    n = min(length, 3 * 64 * 64 + 5)  # three levels of the executor's blocks of 64
-    probe = ti.field(ti.i32, n)
-    probe.fill(1)
-    ti.algorithms.PrefixSumExecutor(n).run(probe)
-    works = np.array_equal(probe.to_numpy(), np.arange(1, n + 1))
-    return ti.algorithms.PrefixSumExecutor(length) if works else None
 
 
 @ti.data_oriented
@@ -375,13 +363,11 @@ class HashGrid:
     def _fill_rows(self, i, xi):
         """With distinct slots (no cell test needed): first the sorted-id range of every
         row (``_row_span``), then the candidates of each range, read in slot order from
-        ``sorted_x``. Looking the ranges up before the first candidate keeps their loads
-        off the path that restarts after each row's mispredicted loop exit (list fill
-        -25 to -30 % in 2D and 3D, the same lists; rows are loops, not unrolled: unrolled,
-        a 3D PCISPH scene took 15-17 s to compile instead of 8-10). Branch-free: every
-        candidate is written at the list's end, which advances only for a neighbour, so
-        no branch mispredicts in a disordered fluid (whole 1 s PCISPH runs: 5-7 % faster
-        than a branching fill)."""
+        ``sorted_x``. The ranges are looked up before the first candidate, which keeps
+        their loads off the path that restarts after each row's mispredicted loop exit;
+        rows are loops, not unrolled (unrolled, a 3D kernel takes about twice as long to
+        compile). Branch-free: every candidate is written at the list's end, which
+        advances only for a neighbour, so a disordered fluid mispredicts no branch."""
         c = self.cell_of(xi)
         k0 = ti.Vector([0] * self.n_rows)
         k1 = ti.Vector([0] * self.n_rows)

@@ -7,6 +7,9 @@ steers control flow (PCISPH's mean density error against its tolerance) gives th
 run every time, on every backend.
 """
 
+import warnings
+
+import numpy as np
 import taichi as ti
 
 from .grid_layout import SCAN_BLOCK
@@ -89,3 +92,17 @@ def ordered_sum(term: ti.template(), n, block: ti.template(), partial: ti.templa
     for b in range(n_blocks):
         total += partial[b]
     return total
+
+
+def working_prefix_sum(length: int):
+    """Taichi's PrefixSumExecutor for ``length`` slots, if it sums ones right on this
+    backend, else None. On Vulkan it scans subgroup by subgroup and assumes their width:
+    on Mesa's llvmpipe it returned 3 for the sum of a 2D dam break's 1,906 counts."""
+    n = min(length, 3 * 64 * 64 + 5)  # three levels of the executor's blocks of 64
+    probe = ti.field(ti.i32, n)
+    probe.fill(1)
+    with warnings.catch_warnings():  # its own range bounds are cast from f32: harmless, and not ours
+        warnings.filterwarnings("ignore", message="Casting range_for boundary values")
+        ti.algorithms.PrefixSumExecutor(n).run(probe)
+    works = np.array_equal(probe.to_numpy(), np.arange(1, n + 1))
+    return ti.algorithms.PrefixSumExecutor(length) if works else None
