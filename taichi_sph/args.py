@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import math
 
+from .scene import MAX_MAGNITUDE, MIN_MAGNITUDE  # a flag's number keeps a scene number's range
+
 EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_DISK_FULL = 4  # an output file could not be written for lack of space (or quota)
 
 
 class InputError(ValueError):
@@ -37,6 +40,10 @@ def number(kind=float, low: float = 0.0, high: float | None = None, low_ok: bool
             or (high is not None and value > high)
         ):
             raise argparse.ArgumentTypeError(f"must be {allowed}, got {text}")
+        if kind is float and not (value == 0 or MIN_MAGNITUDE <= abs(value) <= MAX_MAGNITUDE):
+            raise argparse.ArgumentTypeError(
+                f"must be 0 or of magnitude {MIN_MAGNITUDE:g} to {MAX_MAGNITUDE:g}, got {text}"
+            )
         return value
 
     return parse

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import stat
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -200,6 +201,21 @@ NON_NEGATIVE = {
 }
 
 
+# Every scene number, vector components included, must be finite and at most this in
+# magnitude: SI values of a scene are far below it, and beyond it products such as
+# rho0 c^2 or tank size / spacing overflow float32 (3.4e38) or the particle counts.
+MAX_MAGNITUDE = 1e12
+# Non-zero scalars (lengths, times, coefficients) must be at least this: below it a
+# divisor such as frame_dt or the spacing turns counts into inf, or a step into 0 in f32.
+MIN_MAGNITUDE = 1e-12
+
+
+def _finite(where: str, value: float) -> float:
+    if not math.isfinite(value) or abs(value) > MAX_MAGNITUDE:
+        raise SceneError(f"{where}: expected a finite number of magnitude <= {MAX_MAGNITUDE:g}, got {value!r}")
+    return float(value)
+
+
 def _coerce(where: str, value, annotation, dim: int):
     """Check one value against its dataclass annotation; return the typed value."""
     hint = typing.get_args(annotation) if typing.get_origin(annotation) else ()
@@ -214,9 +230,7 @@ def _coerce(where: str, value, annotation, dim: int):
     if annotation in ("float", float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise SceneError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise SceneError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
+        return _finite(where, value)
     if annotation in ("str", str):
         if not isinstance(value, str):
             raise SceneError(f"{where}: expected a string, got {value!r}")
@@ -228,7 +242,7 @@ def _coerce(where: str, value, annotation, dim: int):
             raise SceneError(f"{where}: expected a list of {dim} numbers, got {value!r}")
         if len(value) != dim:
             raise SceneError(f"{where}: expected {dim} components (dim = {dim}), got {len(value)}")
-        return tuple(float(c) for c in value)
+        return tuple(_finite(f"{where}[{i}]", c) for i, c in enumerate(value))
     raise SceneError(f"{where}: unsupported value {value!r}")  # pragma: no cover
 
 
@@ -266,6 +280,8 @@ def _build(cls, table: dict, section: str, source: str, dim: int, where=None):
 def _positive(where: str, value: float, allow_zero: bool = False) -> None:
     if value < 0 or (value == 0 and not allow_zero):
         raise SceneError(f"{where}: must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+    if 0 < value < MIN_MAGNITUDE:
+        raise SceneError(f"{where}: {value!r} is too small to compute with (use 0 or >= {MIN_MAGNITUDE:g})")
 
 
 def validate(scene: Scene, source: str, origins: dict | None = None) -> Scene:
@@ -400,15 +416,32 @@ def scene_to_data(scene: Scene) -> dict:
 
 
 def scene_path(name_or_path: str) -> Path:
+    """A path as given, or the shipped scene of that name; a shipped name wins over a
+    folder or other non-file of the same name in the working directory (a run folder)."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    shipped = SCENES_DIR / f"{name_or_path}.toml"
+    if path.suffix == ".toml" or path.is_file() or (path.exists() and not shipped.is_file()):
         return path
-    return SCENES_DIR / f"{name_or_path}.toml"
+    return shipped
+
+
+def _file_kind(path: Path) -> str | None:
+    """What ``path`` is when it exists but is not a regular file (never opened: a FIFO would block)."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return None
+    kinds = {stat.S_ISDIR: "a folder", stat.S_ISFIFO: "a FIFO", stat.S_ISSOCK: "a socket"}
+    kinds.update({stat.S_ISCHR: "a device", stat.S_ISBLK: "a device"})
+    return next((kind for test, kind in kinds.items() if test(mode)), None if stat.S_ISREG(mode) else "not a file")
 
 
 def load_scene(name_or_path: str, overrides: dict | None = None, labels: dict | None = None) -> Scene:
     """Load ``scenes/<name>.toml`` or a path; raise SceneError on any problem."""
     path = scene_path(name_or_path)
+    kind = _file_kind(path)
+    if kind:
+        raise SceneError(f"{name_or_path}: {path} is {kind}, not a regular file (a scene is a .toml file)")
     if not path.is_file():
         known = ", ".join(list_scenes()) or "none"
         raise SceneError(f"{name_or_path}: no such scene file {path} (shipped scenes: {known})")
@@ -418,6 +451,8 @@ def load_scene(name_or_path: str, overrides: dict | None = None, labels: dict | 
         raise SceneError(f"{path}: TOML syntax error: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: cannot read: {exc}") from None
+    if not data:  # a failed save, not a request for every default
+        raise SceneError(f"{path}: empty scene file (no keys; a scene sets at least dim = 2 or 3)")
     return parse_scene(data, path.stem, str(path), overrides, labels)
 
 

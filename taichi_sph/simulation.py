@@ -91,9 +91,11 @@ class Simulation:
         self.metrics.wall_s += elapsed
         if not self.metrics.steps:
             self.metrics.first_step_s = elapsed
-        self.t += dt
+        t0, self.t = self.t, self.t + dt
         self._record(stats, dt)
-        reason = self.check_health(stats)
+        # a step that does not move the clock would repeat for ever: not a state to trust
+        reason = None if math.isfinite(dt) and self.t > t0 else f"time step {dt!r} s does not advance t"
+        reason = reason or self.check_health(stats)
         if reason:
             raise Diverged(f"step {self.metrics.steps}, t = {self.t:.6g} s: {reason}")
         self.dt = self.solver.time_step(stats.v_max, stats.a_max)
