@@ -24,6 +24,7 @@ INT = 4  # bytes of an i32 field entry
 # Fields are multiplied by this: Taichi's runtime and allocator rounding, to_numpy copies
 # made for frames and checkpoints, and per-particle fields added later (e.g. a sort buffer).
 HEADROOM = 1.5
+I32_LIMIT = 2**31  # elements a Taichi field can index (i32)
 GiB = 1024**3
 
 
@@ -38,6 +39,8 @@ class Estimate:
     field_bytes: int  # Taichi fields (host on the CPU backend, device memory on a GPU)
     staging_bytes: int  # numpy arrays on the host while the particles are laid out
     frame_bytes: int  # one frame file, upper bound
+    list_entries: int = 0  # entries of the neighbour-list field, the largest Taichi field
+    table_slots: int = 0  # slots of the grid's hash table
 
     @property
     def n(self) -> int:
@@ -101,7 +104,7 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     fields = (n + 1) * per_particle + grid_table  # (+ 1: the state's ghost slot)
     staging = n * dim * 8 * 4  # float64 lattice, meshgrid, unique keys, concatenation
     frame = n_fluid * (2 * dim + 2) * 4 + 1024  # float32 x v rho p, uncompressed
-    return Estimate(n_fluid, n_boundary, int(fields), int(staging), int(frame))
+    return Estimate(n_fluid, n_boundary, int(fields), int(staging), int(frame), (n + 1) * slots, table)
 
 
 def available_host_bytes() -> int | None:
@@ -158,9 +161,12 @@ def check_resources(
     out_dir: Path | None = None,
     host_bytes: int | None = None,
     device_bytes: int | None = None,
+    checkpoints: bool = False,
+    disk_bytes: int | None = None,
 ) -> Estimate:
-    """Raise ResourceError when the scene exceeds ``max_particles``, the free host or
-    device memory, or the free disk space its frames need; return the estimate."""
+    """Raise ResourceError when the scene exceeds ``max_particles``, what a Taichi field
+    can index, the free host or device memory, or the free disk space its frames (and
+    with ``checkpoints`` its checkpoint) need; return the estimate."""
     e = estimate(scene, solver, f64)
     counts = f"{e.n:,} particles ({e.n_fluid:,} fluid + {e.n_boundary:,} boundary)"
     hint = "use a larger particles.radius or a smaller tank"
@@ -179,16 +185,31 @@ def check_resources(
             f"scene {scene.name}: {counts} need about {_gib(need_fields)} of {arch} device memory, "
             f"{_gib(device)} free; {hint}"
         )
+    # Taichi indexes a field's elements with i32: a larger field does not compile or wraps around
+    if e.list_entries >= I32_LIMIT:
+        raise ResourceError(
+            f"scene {scene.name}: {counts} need {e.list_entries:,} neighbour-list entries, more than the "
+            f"{I32_LIMIT:,} a Taichi field can index (at most {I32_LIMIT // (e.list_entries // (e.n + 1)):,} "
+            f"particles); {hint}"
+        )
+    if e.table_slots >= I32_LIMIT:
+        raise ResourceError(
+            f"scene {scene.name}: the grid's table of {e.table_slots:,} slots exceeds {I32_LIMIT:,}; {hint}"
+        )
     if out_dir is not None:
         frames = int(scene.time.sim_time / scene.time.frame_dt) + 1
         need_disk = frames * e.frame_bytes * (3 if scene.output.format == "vtk" else 1)  # vtk is ASCII
+        what = f"{frames:,} frames"
+        if checkpoints:  # every field, uncompressed; the new one is written beside the old
+            need_disk += 2 * e.field_bytes
+            what += " and the checkpoint"
         probe = Path(out_dir)
         while not probe.exists() and probe != probe.parent:
             probe = probe.parent
-        free = shutil.disk_usage(probe).free
+        free = shutil.disk_usage(probe).free if disk_bytes is None else disk_bytes
         if need_disk > free:
             raise ResourceError(
-                f"--out {out_dir}: {frames:,} frames need about {_gib(need_disk)} of disk, {_gib(free)} free "
+                f"--out {out_dir}: {what} need about {_gib(need_disk)} of disk, {_gib(free)} free "
                 f"under {probe}; raise time.frame_dt or shorten time.sim_time"
             )
     return e
