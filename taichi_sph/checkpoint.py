@@ -6,6 +6,7 @@ moment leaves the previous checkpoint readable.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import zipfile
 from pathlib import Path
@@ -24,6 +25,58 @@ _FIELD = "field:"
 
 class CheckpointError(ValueError):
     """A missing, unreadable or incompatible checkpoint: one line, exit code 2."""
+
+
+RUN_FILE = "run.json"  # the identity of the run a folder holds, written as it starts
+
+
+def identity(name: str, scene_data: dict, solver: str, particles: int | None = None) -> dict:
+    """What makes a run that run: its scene's name and content (the end time aside, which
+    a resume may move), solver and particle count. Saved in the folder and its checkpoints."""
+    content = {**scene_data, "time": {k: v for k, v in scene_data.get("time", {}).items() if k != "sim_time"}}
+    digest = hashlib.sha256(json.dumps(content, sort_keys=True, allow_nan=True).encode()).hexdigest()[:16]
+    out = {"scene": name, "scene_hash": digest, "solver": solver}
+    if particles is not None:
+        out["particles"] = particles
+    return out
+
+
+def folder_identity(folder: Path) -> dict | None:
+    """The identity of the run in ``folder``: from run.json, else (older versions) the
+    scene, solver and particle count of its summary.json; None if neither is readable."""
+    for name in (RUN_FILE, "summary.json"):
+        try:
+            data = json.loads((Path(folder) / name).read_text())
+        except (OSError, ValueError):
+            continue
+        if not isinstance(data, dict):
+            continue
+        if name == RUN_FILE and isinstance(data.get("identity"), dict):
+            return data["identity"]
+        if name == "summary.json" and {"scene", "solver"} <= set(data):
+            n = data.get("fluid_particles", 0) + data.get("boundary_particles", 0)
+            return {"scene": data["scene"], "solver": data["solver"], **({"particles": n} if n else {})}
+    return None
+
+
+def check_identity(folder: Path, meta: dict) -> None:
+    """Refuse a checkpoint whose run is not the folder's (one copied in from another run)."""
+    saved = meta["run"].get("identity") or identity(meta["run"].get("scene_name"), meta["scene"], meta.get("solver"))
+    here = folder_identity(folder)
+    if here is None:
+        return
+    differ = [
+        k for k in ("scene", "solver", "particles", "scene_hash") if k in saved and k in here and saved[k] != here[k]
+    ]
+    if differ:
+
+        def show(d):
+            return ", ".join(f"{d[k]:,} particles" if k == "particles" else f"{k} {d[k]}" for k in differ if k in d)
+
+        raise CheckpointError(
+            f"{Path(folder) / CHECKPOINT}: the checkpoint is of another run ({show(saved)}) than this folder's "
+            f"({show(here)}); resume it from its own folder"
+        )
 
 
 def save_checkpoint(out_dir: Path, sim, run: dict) -> Path:

@@ -1,9 +1,11 @@
 """``python -m taichi_sph SCENE``: argument parsing, the only ``ti.init``, display
 detection, progress bar, outputs and exit codes.
 
-Exit codes: 0 ok, 1 unexpected error, 2 bad input (scene, flag, resources), 3 the solver
-diverged, 130 interrupted (Ctrl-C; 143 for SIGTERM). Everything a run needs is checked
-before Taichi starts; every failure is one line on stderr (a traceback only with --debug).
+Exit codes: 0 ok, 1 unexpected error, 2 bad input (scene, flag, resources, a folder in
+use by another run), 3 the solver diverged, 4 disk full (an output file could not be
+written for lack of space; what was written before stays readable), 130 interrupted
+(Ctrl-C; 143 for SIGTERM). Everything a run needs is checked before Taichi starts; every
+failure is one line on stderr (a traceback only with --debug).
 """
 
 from __future__ import annotations
@@ -14,11 +16,23 @@ import sys
 import time
 from pathlib import Path
 
-from .args import EXIT_ERROR, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Parser, number, parse_size
+from .args import (
+    EXIT_DISK_FULL,
+    EXIT_ERROR,
+    EXIT_INPUT,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    InputError,
+    Parser,
+    number,
+    parse_size,
+)
 from .backend import ARCHES, display_available, init_taichi, resolve_arch
+from .io import OutputError
 from .memory import ResourceError, check_resources
+from .runlock import LOCK, RunLock, holder, in_use
 from .runner import HeadlessRun
-from .scene import Scene, SceneError, list_scenes, load_scene, parse_override, parse_scene
+from .scene import Scene, SceneError, list_scenes, load_scene, parse_override, parse_scene, scene_path, scene_to_data
 
 COLOR_QUANTITIES = ("speed", "density_error", "pressure", "height")  # taichi_sph.viewer.colors.QUANTITIES
 SUBCOMMANDS = {"bench": "taichi_sph.bench.command", "view": "taichi_sph.viewer.window"}
@@ -39,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="taichi_sph",
         description="SPH fluid simulation (WCSPH, PCISPH) on Taichi. "
         "Subcommands: 'bench' (validation and speed), 'view RUN_DIR' (replay a run). "
-        "Exit codes: 0 ok, 1 internal error, 2 bad input, 3 diverged, 130 interrupted.",
+        "Exit codes: 0 ok, 1 internal error, 2 bad input (or --out in use by another run), 3 diverged, "
+        "4 disk full, 130 interrupted (143 on SIGTERM).",
     )
     positive = number()
     p.add_argument("scene", nargs="?", help="scene name in scenes/ or a path to a .toml file")
@@ -71,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def scene_from_args(args) -> Scene:
+def flag_overrides(args) -> tuple[dict, dict]:
+    """The scene values the flags set (``section.key`` -> value) and the flag of each."""
     overrides, labels = {}, {}
     for text in args.set:
         key, value = parse_override(text)
@@ -80,18 +96,30 @@ def scene_from_args(args) -> Scene:
         value = getattr(args, flag, None)
         if value is not None:
             overrides[key], labels[key] = value, f"--{flag.replace('_', '-')}"
-    return load_scene(args.scene, overrides, labels)
+    return overrides, labels
+
+
+def scene_from_args(args) -> Scene:
+    return load_scene(args.scene, *flag_overrides(args))
 
 
 def out_dir_for(args, scene) -> Path:
-    """The run folder; refuses an existing non-empty one without --force."""
+    """The run folder; refuses an existing non-empty one without --force, and names the
+    run holding it, if one does."""
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not args.force:
-        raise InputError(
-            f"--out {out}: folder exists and is not empty (use --force to write into it, --resume to continue)"
-        )
+    if out.is_dir():
+        try:
+            busy = any(p.name != LOCK for p in out.iterdir())  # a stale lock alone leaves it empty
+        except OSError as exc:
+            raise InputError(f"--out {out}: cannot read the folder ({exc.strerror})") from None
+        if busy and (pid := holder(out)):
+            raise in_use(out, pid)
+        if busy and not args.force:
+            raise InputError(
+                f"--out {out}: folder exists and is not empty (use --force to write into it, --resume to continue)"
+            )
     return out
 
 
@@ -104,32 +132,37 @@ def make_dir(out: Path) -> Path:
 
 
 # --- resume -------------------------------------------------------------------------
-RESUME_KEEPS = ("sim_time", "checkpoint_every", "arch", "headless", "no_progress", "debug", "max_particles", "resume")
+MAY_CHANGE = "--sim-time, --checkpoint-every, --arch, --max-particles, --headless, --no-progress, --debug"
+NOT_WITH_RESUME = ("screenshot", "size", "color")  # a resumed run runs headless
 
 
 def resume_plan(args) -> tuple[Scene, dict]:
-    """The saved scene and checkpoint record of ``--resume DIR``; refuses flags that
-    would change the run (only the end time, checkpoint period and backend may)."""
-    from .checkpoint import CHECKPOINT, CheckpointError, read_meta
+    """The saved scene and checkpoint record of ``--resume DIR``. The checkpoint must be of
+    the folder's own run; flags may repeat the run's values but not change them (only the
+    end time, checkpoint period and backend may change)."""
+    from .checkpoint import CHECKPOINT, CheckpointError, check_identity, read_meta
 
-    given = [
-        f"--{k.replace('_', '-')}"
-        for k, v in vars(args).items()
-        if k not in RESUME_KEEPS and v not in (None, False, [])
-    ]
-    given = [g if g != "--scene" else f"scene {args.scene}" for g in given]
-    if given:
-        raise InputError(
-            f"--resume: {', '.join(given)} cannot change a saved run "
-            "(allowed: --sim-time, --checkpoint-every, --arch, --max-particles, --headless, --no-progress, --debug)"
-        )
+    for name in NOT_WITH_RESUME:
+        if getattr(args, name) is not None:
+            raise InputError(f"--{name}: not with --resume (a resumed run runs headless)")
     if not args.resume.is_dir():
         raise InputError(f"--resume {args.resume}: no such run folder")
+    path = args.resume / CHECKPOINT
     try:
-        meta = read_meta(args.resume / CHECKPOINT)
+        meta = read_meta(path)
+        run = meta.get("run")
+        if not isinstance(run, dict) or not isinstance(run.get("scene_name"), str) or "sim_time" not in run:
+            raise CheckpointError(f"{path}: unreadable checkpoint (no run record)")
+        check_identity(args.resume, meta)
     except CheckpointError as exc:
         raise InputError(f"--resume {args.resume}: {exc}") from None
-    scene = parse_scene(meta["scene"], meta["run"]["scene_name"], str(args.resume / CHECKPOINT))
+    scene = parse_scene(meta["scene"], meta["run"]["scene_name"], str(path))
+    changed = changes(args, scene, meta["run"])
+    if changed:
+        raise InputError(
+            f"--resume {args.resume}: {'; '.join(changed)}: a resumed run keeps its saved values "
+            f"(it may change {MAY_CHANGE})"
+        )
     until = args.sim_time or meta["run"]["sim_time"]
     if until <= meta["t"] + 1e-12:
         raise InputError(
@@ -137,6 +170,37 @@ def resume_plan(args) -> tuple[Scene, dict]:
         )
     scene = dataclasses.replace(scene, time=dataclasses.replace(scene.time, sim_time=until))
     return scene, meta
+
+
+def changes(args, saved: Scene, run: dict) -> list[str]:
+    """The flags given with --resume whose values differ from the saved run's, each with
+    both values; repeating the run's own flags is no change."""
+    out = []
+    if args.scene and scene_path(args.scene).stem != saved.name:
+        out.append(f"scene {args.scene} differs from the run's scene {saved.name}")
+    overrides, labels = flag_overrides(args)
+    overrides.pop("time.sim_time", None)  # the end time may move
+    if overrides:
+        given = scene_to_data(parse_scene(scene_to_data(saved), saved.name, "the saved run", overrides, labels))
+        before = scene_to_data(saved)
+        for key in overrides:
+            new, old = _lookup(given, key), _lookup(before, key)
+            if new != old:
+                out.append(f"{labels[key]} {_show(new)} differs from the saved {key} = {_show(old)}")
+    if args.f64 and not run.get("f64"):
+        out.append("--f64 differs from the saved run's single precision")
+    if args.out is not None and args.out.resolve() != args.resume.resolve():
+        out.append(f"--out {args.out} differs from the run's folder {args.resume}")
+    return out
+
+
+def _lookup(data: dict, dotted: str):
+    section, _, key = dotted.rpartition(".")
+    return (data.get(section) or {}).get(key) if section else data.get(key)
+
+
+def _show(value) -> str:
+    return "unset" if value is None else str(value)
 
 
 def run_headless(sim, scene, out: Path, progress: bool, arch: str, checkpoint_every=None, run=None) -> int:
@@ -161,10 +225,16 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"taichi_sph: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
+    except OutputError as exc:  # a write before the run's own handling (e.g. run.json)
+        if debug:
+            raise
+        what = "disk full" if exc.disk_full else "cannot write"
+        print(f"taichi_sph: error: {what} writing {exc.filename} ({exc.strerror})", file=sys.stderr)
+        return EXIT_DISK_FULL if exc.disk_full else EXIT_ERROR
     except KeyboardInterrupt:  # before the run installed its handler (e.g. while Taichi starts)
         if debug:
             raise
-        print("taichi_sph: interrupted before the run started; nothing written", file=sys.stderr)
+        print("taichi_sph: interrupted before the first step; no frames or checkpoint written", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:
         if debug:
@@ -194,26 +264,38 @@ def _main(args) -> int:
         scene, resumed, f64 = scene_from_args(args), None, args.f64
         out = out_dir_for(args, scene)
     arch = resolve_arch(args.arch)
-    check_resources(scene, scene.solver, f64, arch, args.max_particles, out)
+    checkpoints = bool(args.checkpoint_every or resumed)
+    check_resources(scene, scene.solver, f64, arch, args.max_particles, out, checkpoints=checkpoints)
     window = not args.headless and display_available() and not (args.resume or args.checkpoint_every)
-    if not (window or args.screenshot):
-        make_dir(out)
-    arch = init_taichi(arch, f64, args.debug)
+    if window or args.screenshot:  # writes no run folder
+        try:
+            return _show_live(scene, args, arch, f64, window)
+        except KeyboardInterrupt:
+            print("taichi_sph: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+    with RunLock(make_dir(out)):  # before Taichi: a second run on this folder is refused at once
+        arch = init_taichi(arch, f64, args.debug)
+        from .simulation import Simulation
+
+        sim = Simulation.from_scene(scene)
+        if resumed:
+            _restore(sim, out)
+        run = resumed["run"] if resumed else {"f64": f64}
+        return run_headless(sim, scene, out, not args.no_progress, arch, args.checkpoint_every, run)
+
+
+def _show_live(scene, args, arch: str, f64: bool, window: bool) -> int:
+    init_taichi(arch, f64, args.debug)
     from .simulation import Simulation
 
     sim = Simulation.from_scene(scene)
-    if resumed:
-        _restore(sim, out)
     if args.screenshot:
         from .viewer.window import screenshot
 
         return screenshot(sim, scene, args)
-    if window:
-        from .viewer.window import run_window
+    from .viewer.window import run_window
 
-        return run_window(sim, scene, args)
-    run = resumed["run"] if resumed else {"f64": f64}
-    return run_headless(sim, scene, out, not args.no_progress, arch, args.checkpoint_every, run)
+    return run_window(sim, scene, args)
 
 
 def _restore(sim, out: Path) -> None:

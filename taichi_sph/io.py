@@ -6,6 +6,7 @@ any moment leaves the previous version readable.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
@@ -16,18 +17,31 @@ import numpy as np
 FRAME_KEYS = ("t", "x", "v", "rho", "p")
 
 
+class OutputError(OSError):
+    """A run's file could not be written; ``filename`` is the file meant, not its temp name."""
+
+    @property
+    def disk_full(self) -> bool:
+        return self.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
 def atomic_write(path: Path, write) -> None:
-    """Call ``write(file)`` on a temporary file beside ``path``, then rename it over."""
+    """Call ``write(file)`` on a temporary file beside ``path``, then rename it over.
+    An OSError comes out as OutputError naming ``path``; the previous version stays."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            raise OutputError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
 
 

@@ -3,9 +3,13 @@ and turns every way a run can end into a status, a file set and an exit code.
 
 - finished: ``status: ok``; a final checkpoint when ``--checkpoint-every`` was given;
 - SIGINT/SIGTERM: the current step finishes, then checkpoint + ``status: interrupted``,
-  exit 128 + signal (a second signal stops at once, without a checkpoint);
+  exit 128 + signal. A second signal stops at once: mid-step, or mid-way through that
+  checkpoint (whose temp file goes; the previous checkpoint stays); the summary still
+  says ``interrupted``, and further signals wait until it is written;
 - diverged: ``last_good.npz`` (the last frame written; every step up to it passed the
   health check), ``diverged_state.npz`` (the failing state), ``status: diverged``, exit 3;
+- a file that cannot be written (disk full): one line naming it, exit 4 (1 for other
+  write errors); the frames and checkpoint already written stay readable;
 - anything else: ``status: error`` and the exception goes on to the CLI.
 """
 
@@ -19,26 +23,30 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .checkpoint import save_checkpoint
-from .io import FrameWriter, atomic_write, frame_arrays, write_json
-
-EXIT_OK, EXIT_DIVERGED = 0, 3
+from .args import EXIT_DISK_FULL, EXIT_DIVERGED, EXIT_ERROR, EXIT_OK
+from .checkpoint import CHECKPOINT, RUN_FILE, save_checkpoint
+from .io import FrameWriter, OutputError, atomic_write, frame_arrays, write_json
 
 
 class StopRequest:
     """SIGINT/SIGTERM handler for a ``with`` block: remembers the signal so the run stops
-    between steps; a second signal raises KeyboardInterrupt at once."""
+    between steps. A second signal raises KeyboardInterrupt at once, but only while
+    ``raising`` (stepping, or writing the stop's checkpoint) and only once: elsewhere, the
+    summary above all, it is merely remembered, so what is on disk stays whole."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self):
         self.signum = None
+        self.raising = False
         self.previous = {}
 
     def __call__(self, signum, frame):
-        if self.signum is not None:
+        if self.signum is None:
+            self.signum = signum
+        elif self.raising:
+            self.raising = False
             raise KeyboardInterrupt
-        self.signum = signum
 
     def __enter__(self):
         for sig in self.SIGNALS:
@@ -59,8 +67,15 @@ class HeadlessRun:
     f64, earlier resumes); a resumed run passes the saved one back in."""
 
     def __init__(self, sim, scene, out: Path, arch: str, checkpoint_every=None, run=None, progress=True):
+        from .checkpoint import identity
+        from .scene import scene_to_data
+
         self.sim, self.scene, self.out, self.arch = sim, scene, Path(out), arch
         run = dict(run or {})
+        if "identity" not in run:  # a fresh run: the folder says whose it is before any frame
+            n = sim.state.n_fluid + sim.state.n_boundary
+            run["identity"] = identity(scene.name, scene_to_data(scene), sim.solver_name, n)
+            write_json(self.out / RUN_FILE, {"identity": run["identity"], "version": __version__})
         run["resumed"] = list(run.get("resumed", []))
         if sim.metrics.steps:
             run["resumed"].append({"step": sim.metrics.steps, "t": sim.t})
@@ -75,27 +90,40 @@ class HeadlessRun:
         self.stop = StopRequest()
 
     def __call__(self) -> int:
-        from .solvers.base import Diverged
-
         with self.stop:
             try:
-                self.sim.run(self.scene.time.sim_time, on_frame=self.writer, on_step=self.on_step)
-                if self.every:
-                    self.checkpoint()
-                self.finish("ok")
-                return EXIT_OK
-            except Diverged as exc:
-                return self.diverged(exc)
-            except (Stopped, KeyboardInterrupt) as exc:
-                return self.interrupted(clean=isinstance(exc, Stopped))
-            except Exception as exc:
-                self.finish("error", reason=f"{type(exc).__name__}: {exc}")
-                raise
+                return self._run()
+            except OutputError as exc:
+                return self.write_failed(exc)
             finally:
                 if self.bar is not None:
                     update_bar(self.bar, self.sim)
                     self.bar.close()
                 print_summary(self.sim, self.scene, self.out)
+
+    def _run(self) -> int:
+        from .solvers.base import Diverged
+
+        try:
+            self.stop.raising = True
+            self.sim.run(self.scene.time.sim_time, on_frame=self.writer, on_step=self.on_step)
+            self.stop.raising = False
+            if self.every:
+                self.checkpoint()
+            self.finish("ok")
+            return EXIT_OK
+        except Diverged as exc:
+            self.stop.raising = False
+            return self.diverged(exc)
+        except (Stopped, KeyboardInterrupt) as exc:
+            self.stop.raising = False
+            return self.interrupted(clean=isinstance(exc, Stopped))
+        except OutputError:
+            raise
+        except Exception as exc:
+            self.stop.raising = False
+            self.finish("error", reason=f"{type(exc).__name__}: {exc}")
+            raise
 
     def on_step(self, sim) -> None:
         if self.every and sim.t >= self.next_checkpoint - 1e-12:
@@ -105,11 +133,27 @@ class HeadlessRun:
         if self.bar is not None and sim.metrics.steps % 20 == 0:
             update_bar(self.bar, sim)
         if self.stop.signum is not None:
+            self.stop.raising = False  # the wind-down decides where a second signal may stop it
             raise Stopped
 
     def checkpoint(self) -> None:
         self.run_info.update(frame_index=self.writer.index, next_checkpoint=self.next_checkpoint)
         save_checkpoint(self.out, self.sim, self.run_info)
+        self.checkpoint_t = self.sim.t
+
+    checkpoint_t = None  # s, the clock of the last checkpoint this process wrote
+
+    def kept(self) -> str:
+        """What a user can go on from, as it is on disk now."""
+        from .checkpoint import CheckpointError, read_meta
+
+        n = self.writer.index  # frames 0 to n - 1 are whole (each was renamed into place)
+        frames = f"frames 0 to {n - 1} readable" if n else "no frames"
+        try:
+            t = read_meta(self.out / CHECKPOINT)["t"]
+        except (CheckpointError, KeyError, TypeError):
+            return f"{frames}, no checkpoint"
+        return f"{frames}, the checkpoint of t = {t:.4g} s kept; continue with --resume {self.out}"
 
     def finish(self, status: str, **extra) -> None:
         summary = {**self.sim.summary(), "status": status, **extra}
@@ -119,14 +163,42 @@ class HeadlessRun:
         write_json(self.out / "summary.json", summary)
 
     def interrupted(self, clean: bool) -> int:
-        """``clean``: stopped between steps, so the state is whole and worth a checkpoint."""
+        """``clean``: stopped between steps, so the state is whole and worth a checkpoint;
+        a second signal while it is written abandons it (the previous one stays)."""
         signum = self.stop.signum or signal.SIGINT
+        how = "stopped at once by a second signal"
         if clean:
-            self.checkpoint()
-        self.finish("interrupted", signal=signal.Signals(signum).name)
-        note = f"checkpoint written, continue with --resume {self.out}" if clean else "no checkpoint (stopped mid-step)"
-        print(f"taichi_sph: interrupted at t = {self.sim.t:.4g} s; summary and {note}", file=sys.stderr)
+            try:
+                self.stop.raising = True
+                self.checkpoint()
+                self.stop.raising = False
+                how = None
+            except KeyboardInterrupt:
+                how = "a second signal stopped the checkpoint"
+            finally:
+                self.stop.raising = False
+        self.finish("interrupted", signal=signal.Signals(signum).name, **({"stopped": how} if how else {}))
+        if how is None:
+            note = f"summary and checkpoint written, continue with --resume {self.out}"
+        else:
+            note = f"{how}; summary written, {self.kept()}"
+        print(f"taichi_sph: interrupted at t = {self.sim.t:.4g} s; {note}", file=sys.stderr)
         return 128 + signum
+
+    def write_failed(self, exc: OutputError) -> int:
+        """A frame, checkpoint or summary could not be written: say which and what is left."""
+        self.stop.raising = False
+        what = "disk full" if exc.disk_full else "cannot write"
+        try:
+            self.finish("write_failed", reason=f"{what}: {exc.filename} ({exc.strerror})")
+        except OutputError:
+            pass  # the disk is as full for the summary
+        print(
+            f"taichi_sph: error: {what} writing {exc.filename} ({exc.strerror}) at t = {self.sim.t:.4g} s; "
+            f"{self.kept()}",
+            file=sys.stderr,
+        )
+        return EXIT_DISK_FULL if exc.disk_full else EXIT_ERROR
 
     def diverged(self, exc) -> int:
         w, sim = self.writer, self.sim
