@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -177,6 +178,10 @@ class LiveSession(Session):
             gui.text(self.message, color=(1.0, 0.4, 0.3))
 
 
+class RunError(ValueError):
+    """A run folder or frame the viewer cannot replay: one line naming the file, exit 2."""
+
+
 @dataclass
 class Run:
     path: Path
@@ -200,16 +205,41 @@ def scene_from_parameters(params: dict, name: str):
 
 
 def load_run(run_dir) -> Run:
+    """A run folder's summary, scene and frame list; ValueError (naming the file) if unusable."""
     path = Path(run_dir)
     summary_path = path / "summary.json"
     if not summary_path.is_file():
-        raise ValueError(f"{path}: no summary.json (not a run folder)")
-    summary = json.loads(summary_path.read_text())
+        raise RunError(f"{path}: no summary.json (not a run folder)")
+    try:
+        summary = json.loads(summary_path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise RunError(f"{summary_path}: not a readable summary (invalid JSON: {exc})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("scene_parameters"), dict):
+        raise RunError(f"{summary_path}: not a run summary (no scene_parameters)")
     frames = read_frames(path)
     if not frames:
-        raise ValueError(f"{path}: no frames/frame_NNNNNN.npz to replay")
-    scene = scene_from_parameters(summary["scene_parameters"], summary.get("scene", path.name))
+        raise RunError(f"{path}: no frames/frame_NNNNNN.npz to replay")
+    try:
+        scene = scene_from_parameters(summary["scene_parameters"], str(summary.get("scene", path.name)))
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise RunError(f"{summary_path}: scene_parameters unreadable ({type(exc).__name__}: {exc})") from None
     return Run(path, scene, frames, summary)
+
+
+def read_frame(path: Path, dim: int, n: int | None = None) -> dict:
+    """A saved frame checked against the run (``dim``, ``n`` fluid particles); ValueError
+    naming the file if it is unreadable or of another shape."""
+    try:
+        frame = load_frame(path)
+        x = np.asarray(frame["x"])
+        n = len(x) if n is None else n
+        ok = x.shape == (n, dim) and np.shape(frame["v"]) == (n, dim)
+        ok = ok and np.shape(frame["rho"]) == np.shape(frame["p"]) == (n,) and np.ndim(frame["t"]) == 0
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise RunError(f"{path}: unreadable frame ({type(exc).__name__}: {exc})") from None
+    if not ok:
+        raise RunError(f"{path}: not a frame of this run (expected {n} particles in {dim}D)")
+    return frame
 
 
 @ti.data_oriented
@@ -231,10 +261,10 @@ class ReplaySession(Session):
     def __init__(self, run: Run, quantity: str = "speed", start: int = 0):
         super().__init__(quantity)
         self.run, self.scene, self.name = run, run.scene, f"{run.scene.name}-replay"
-        first = load_frame(run.frames[0])
+        first = read_frame(run.frames[0], self.scene.dim)
         self.n_fluid = len(first["x"])
         self.fields = FrameFields(self.scene.dim, self.n_fluid)
-        self.index, self.loaded, self.clock = start % len(run.frames), None, 0.0
+        self.index, self.loaded, self.clock = start % len(run.frames), None, 0.0  # -1: the last
         self.frame_dt = self.scene.time.frame_dt
 
     def make_renderer(self) -> Renderer:
@@ -266,7 +296,7 @@ class ReplaySession(Session):
 
     def current(self) -> dict:
         if self.loaded is None or self.loaded[0] != self.index:
-            frame = load_frame(self.run.frames[self.index])
+            frame = read_frame(self.run.frames[self.index], self.scene.dim, self.n_fluid)
             self.fields.load(frame)
             self.loaded = (self.index, float(frame["t"]))
         return self.loaded

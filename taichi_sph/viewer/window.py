@@ -17,7 +17,7 @@ import types
 
 from .camera import FreeCamera
 from .colors import QUANTITIES
-from .session import LiveSession, ReplaySession, load_run
+from .session import LiveSession, ReplaySession, load_run, read_frame
 
 EXIT_OK, EXIT_INPUT, EXIT_DIVERGED = 0, 2, 3
 DEFAULT_SIZE = (1280, 720)
@@ -197,14 +197,16 @@ def screenshot(sim, scene, args) -> int:
 
 
 def build_parser():
-    import argparse
+    from ..args import Parser, parse_size
 
-    from ..args import parse_size
-
-    p = argparse.ArgumentParser(prog="taichi_sph view", description="Replay the saved frames of a run.")
+    p = Parser(prog="taichi_sph view", description="Replay the saved frames of a run.")
     p.add_argument("run_dir", help="a run folder (with summary.json and frames/frame_NNNNNN.npz)")
     p.add_argument("--screenshot", metavar="PATH", help="write one frame as PNG offscreen and exit")
-    p.add_argument("--frame", type=int, help="frame index to show or start at (default: last for --screenshot, else 0)")
+    p.add_argument(
+        "--frame",
+        type=int,
+        help="frame index to show or start at, -1 the last (default: last for --screenshot, else 0)",
+    )
     p.add_argument(
         "--size",
         type=parse_size,
@@ -217,6 +219,18 @@ def build_parser():
     return p
 
 
+def check_frame(run, frame: int | None, default: int) -> int:
+    """The index ``--frame`` names (-1: the last), refused out of range; that frame and
+    the first (which sizes the fields) are read before Taichi starts."""
+    n = len(run.frames)
+    index = default if frame is None else frame
+    if not -1 <= index < n:
+        raise ValueError(f"--frame {frame}: the run has frames 0 to {n - 1} (or -1 for the last)")
+    first = read_frame(run.frames[0], run.scene.dim)
+    read_frame(run.frames[index], run.scene.dim, len(first["x"]))
+    return index % n
+
+
 def main(argv: list[str]) -> int:
     from .. import backend
 
@@ -225,8 +239,9 @@ def main(argv: list[str]) -> int:
         size = args.size
         run = load_run(args.run_dir)
         arch = backend.resolve_arch(args.arch)
+        start = check_frame(run, args.frame, -1 if args.screenshot else 0)
     except (ValueError, OSError) as exc:
-        print(f"taichi_sph: error: {exc}", file=sys.stderr)
+        print(f"taichi_sph: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_INPUT
     if not args.screenshot and not backend.display_available():
         print(
@@ -234,8 +249,11 @@ def main(argv: list[str]) -> int:
         )
         return EXIT_INPUT
     backend.init_taichi(arch)
-    start = args.frame if args.frame is not None else (-1 if args.screenshot else 0)
-    session = ReplaySession(run, args.color, start)
+    try:
+        session = ReplaySession(run, args.color, start)
+    except ValueError as exc:  # (frames checked above; one may change meanwhile)
+        print(f"taichi_sph: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_INPUT
     try:
         window = open_window(f"taichi_sph - replay {run.scene.name}", size, show=not args.screenshot)
     except VulkanMissing:
