@@ -88,7 +88,8 @@ BAD = [  # argv with {tmp} for the test folder, text the one line must contain
     (["--resume", "{tmp}/nope"], "no such run folder"),
     (["--resume", "{tmp}"], "no checkpoint"),
     (["--resume", "{tmp}/run"], "unreadable checkpoint"),
-    (["dam_break_2d", "--resume", "{tmp}/run"], "--resume: scene dam_break_2d cannot change a saved run"),
+    (["dam_break_2d", "--resume", "{tmp}/run"], "unreadable checkpoint"),  # the flags are compared with it
+    (["dam_break_2d", "--resume", "{tmp}/run", "--screenshot", "x.png"], "--screenshot: not with --resume"),
 ]
 
 
