@@ -10,6 +10,7 @@ from __future__ import annotations
 import fcntl
 import os
 import sys
+import time
 from pathlib import Path
 
 from .args import InputError
@@ -56,6 +57,7 @@ class RunLock:
         self.folder, self.path, self.fd = Path(folder), Path(folder) / LOCK, None
 
     def acquire(self):
+        tries = 0
         while True:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -65,6 +67,10 @@ class RunLock:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 os.close(fd)
+                tries += 1
+                if tries < 5:  # another start's ``holder`` probe holds it for an instant
+                    time.sleep(0.02)
+                    continue
                 raise in_use(self.folder, _pid_in(self.path) or -1) from None
             # a run that released it meanwhile unlinked the file: lock the one now at the path
             try:

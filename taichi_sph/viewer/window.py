@@ -17,7 +17,7 @@ import types
 
 from .camera import FreeCamera
 from .colors import QUANTITIES
-from .session import LiveSession, ReplaySession, load_run, read_frame
+from .session import LiveSession, ReplaySession, RunError, load_run, read_frame
 
 EXIT_OK, EXIT_INPUT, EXIT_DIVERGED = 0, 2, 3
 DEFAULT_SIZE = (1280, 720)
@@ -264,4 +264,8 @@ def main(argv: list[str]) -> int:
         render_still(window, session, args.screenshot, size)
         print(f"taichi_sph: wrote {args.screenshot} (frame {session.index + 1} of {len(run.frames)})")
         return EXIT_OK
-    return loop(window, session, start_camera(session, size))
+    try:
+        return loop(window, session, start_camera(session, size))
+    except RunError as exc:  # a frame found corrupt while replaying
+        print(f"taichi_sph: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_INPUT
