@@ -139,9 +139,6 @@ class HeadlessRun:
     def checkpoint(self) -> None:
         self.run_info.update(frame_index=self.writer.index, next_checkpoint=self.next_checkpoint)
         save_checkpoint(self.out, self.sim, self.run_info)
-        self.checkpoint_t = self.sim.t
-
-    checkpoint_t = None  # s, the clock of the last checkpoint this process wrote
 
     def kept(self) -> str:
         """What a user can go on from, as it is on disk now."""
