@@ -34,6 +34,7 @@ EOS = ("tait", "linear")
 SOLVERS = ("wcsph", "pcisph")
 VISCOSITY_MODELS = ("laminar", "artificial")
 FRAME_FORMATS = ("npz", "ply", "vtk")
+PROBE_KINDS = ("pressure", "height")
 
 
 UP_AXIS = 1  # y is up: tanks are width x height (x depth)
@@ -56,6 +57,20 @@ class Tank:
 class Block:
     min: tuple[float, ...] = (0.0, 0.0)  # m, lower corner of a box of fluid
     max: tuple[float, ...] = (0.5, 1.0)  # m, upper corner
+
+
+@dataclass(frozen=True)
+class Probe:
+    """A point where a run records a value every ``output.probe_dt`` (``probes.py``):
+    "pressure" in Pa (a pressure probe sits on a wall or obstacle face), or "height" in
+    m, the free-surface height above the floor at the probe's horizontal position."""
+
+    name: str = ""  # the probe's column in probes.csv
+    kind: str = "pressure"  # "pressure" | "height"
+    position: tuple[float, ...] = ()  # m, inside the tank or on its faces
+
+
+PROBE_KEYS = ("name", "kind", "position")  # every [[probe]] table sets all three
 
 
 @dataclass(frozen=True)
@@ -128,6 +143,7 @@ class PCISPH:
 @dataclass(frozen=True)
 class Output:
     format: str = "npz"  # frame files: "npz" | "ply" | "vtk"
+    probe_dt: float = 1e-3  # s of simulated time between rows of probes.csv
 
 
 @dataclass(frozen=True)
@@ -144,6 +160,7 @@ class Scene:
     wcsph: WCSPH = field(default_factory=WCSPH)
     pcisph: PCISPH = field(default_factory=PCISPH)
     output: Output = field(default_factory=Output)
+    probes: tuple[Probe, ...] = ()
 
     @property
     def gravity(self) -> tuple[float, ...]:
@@ -183,6 +200,7 @@ CHOICES = {
     ("wcsph", "eos"): EOS,
     ("pcisph", "error_measure"): ("mean", "max"),
     ("output", "format"): FRAME_FORMATS,
+    ("probe", "kind"): PROBE_KINDS,
     ("", "solver"): SOLVERS,
 }
 MAX_STEP_RETRIES = 10  # dt / 1024; delta grows as 1/dt^2
@@ -271,10 +289,48 @@ def _build(cls, table: dict, section: str, source: str, dim: int, where=None):
         if key not in fields:
             raise SceneError(f"{where}: unknown key (known: {', '.join(fields)})")
         values[key] = _coerce(where, value, fields[key].type, dim)
-        choices = CHOICES.get((section, key))
+        choices = CHOICES.get((section.partition("[")[0], key))  # probe[0] -> probe
         if choices and values[key] not in choices:
             raise SceneError(f"{where}: {value!r} is not one of {', '.join(choices)}")
     return cls(**values)
+
+
+def _probes(value, source: str, dim: int, where) -> tuple[Probe, ...]:
+    """The ``[[probe]]`` tables; each names all of PROBE_KEYS."""
+    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+        raise SceneError(f"{source}: probe: use one or more [[probe]] tables")
+    for k, table in enumerate(value):
+        missing = [key for key in PROBE_KEYS if key not in table]
+        if missing:
+            raise SceneError(
+                f"{where(f'probe[{k}]')}: missing {', '.join(missing)} (a probe sets {', '.join(PROBE_KEYS)})"
+            )
+    return tuple(_build(Probe, t, f"probe[{k}]", source, dim, where) for k, t in enumerate(value))
+
+
+def _check_probes(scene: Scene, at) -> None:
+    """Names usable as CSV columns and unique, known kinds, positions in the tank."""
+    seen = set()
+    for k, probe in enumerate(scene.probes):
+        name = probe.name
+        if not name or name != name.strip() or name == "t" or any(c in name for c in ",\"'\r\n"):
+            raise SceneError(
+                f"{at(f'probe[{k}].name')}: {name!r} cannot name a probes.csv column "
+                "(non-empty, not 't', no commas, quotes, line breaks or surrounding spaces)"
+            )
+        if name in seen:
+            raise SceneError(f"{at(f'probe[{k}].name')}: duplicate probe name {name!r}")
+        seen.add(name)
+        if probe.kind not in PROBE_KINDS:
+            raise SceneError(f"{at(f'probe[{k}].kind')}: {probe.kind!r} is not one of {', '.join(PROBE_KINDS)}")
+        where = at(f"probe[{k}].position", "dim")
+        if len(probe.position) != scene.dim:
+            raise SceneError(f"{where}: expected {scene.dim} components (dim = {scene.dim}), got {len(probe.position)}")
+        for i, (c, size) in enumerate(zip(probe.position, scene.tank.size)):
+            if not -1e-9 <= c <= size + 1e-9:
+                raise SceneError(
+                    f"{at(f'probe[{k}].position', 'tank.size')}: {c} on axis {i} is outside the tank [0, {size}]"
+                )
 
 
 def _positive(where: str, value: float, allow_zero: bool = False) -> None:
@@ -337,6 +393,7 @@ def validate(scene: Scene, source: str, origins: dict | None = None) -> Scene:
                     f"{at(f'block[{k}]', 'tank.size')}: [{b.min[i]}, {b.max[i]}] on axis {i} is outside the tank "
                     f"[0, {scene.tank.size[i]}]"
                 )
+    _check_probes(scene, at)
     return scene
 
 
@@ -382,12 +439,14 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
             if not isinstance(value, list) or not value:
                 raise SceneError(f"{source}: block: use one or more [[block]] tables")
             values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim, where) for k, b in enumerate(value))
+        elif key == "probe":
+            values["probes"] = _probes(value, source, dim, where)
         elif key in TOP_LEVEL:
             values[key] = _coerce(where(key), value, Scene.__annotations__[key], dim)
             if (choices := CHOICES.get(("", key))) and values[key] not in choices:
                 raise SceneError(f"{where(key)}: {value!r} is not one of {', '.join(choices)}")
         else:
-            known = ", ".join([*TOP_LEVEL, "block", *SECTIONS])
+            known = ", ".join([*TOP_LEVEL, "block", "probe", *SECTIONS])
             raise SceneError(f"{source}: {key}: unknown key (known: {known})")
     for key, cls in SECTIONS.items():  # defaults for sections with vectors must match dim
         values.setdefault(key, cls())
@@ -399,7 +458,9 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
 
 
 def scene_to_data(scene: Scene) -> dict:
-    """The TOML-shaped dict of a scene (``parse_scene`` inverts it); for checkpoints."""
+    """The TOML-shaped dict of a scene (``parse_scene`` inverts it); for checkpoints.
+    ``output.probe_dt`` is left out of a scene without probes while it is the default,
+    so such a scene's checkpoints and run identity are those of versions before probes."""
 
     def table(obj) -> dict:
         out = {}
@@ -412,6 +473,10 @@ def scene_to_data(scene: Scene) -> dict:
     data = {key: getattr(scene, key) for key in TOP_LEVEL}
     data.update({key: table(getattr(scene, key)) for key in SECTIONS})
     data["block"] = [table(b) for b in scene.blocks]
+    if scene.probes:
+        data["probe"] = [table(p) for p in scene.probes]
+    elif scene.output.probe_dt == Output.probe_dt:  # a scene without probes keeps the data it had before them
+        del data["output"]["probe_dt"]
     return data
 
 
