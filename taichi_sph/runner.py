@@ -27,6 +27,9 @@ from .args import EXIT_DISK_FULL, EXIT_DIVERGED, EXIT_ERROR, EXIT_OK
 from .checkpoint import CHECKPOINT, RUN_FILE, save_checkpoint
 from .io import FrameWriter, OutputError, atomic_write, frame_arrays, write_json
 
+PROBES_FILE = "probes.csv"  # written by probes.ProbeLog, for a scene with probes
+PROBE_UNITS = {"pressure": "Pa", "height": "m"}
+
 
 class StopRequest:
     """SIGINT/SIGTERM handler for a ``with`` block: remembers the signal so the run stops
@@ -86,8 +89,21 @@ class HeadlessRun:
         self.run_info = run
         self.writer = FrameWriter(self.out, scene.output.format, run.get("frame_index", 0))
         self.writer.remove_from(self.writer.index)  # frames after the checkpoint are recomputed
+        self.probes = self.probe_log(bool(sim.metrics.steps))
         self.bar = progress_bar(scene.time.sim_time) if progress else None
         self.stop = StopRequest()
+
+    def probe_log(self, resumed: bool):
+        """The run's ProbeLog (rows after a resumed checkpoint dropped), or None for a
+        scene without probes: then no probe kernel is compiled, and a fresh run removes
+        the probes.csv of an earlier run in its folder (``--force``)."""
+        if not self.scene.probes:
+            if not resumed:
+                (self.out / PROBES_FILE).unlink(missing_ok=True)
+            return None
+        from .probes import ProbeLog
+
+        return ProbeLog(self.out / PROBES_FILE, self.sim, self.scene.output.probe_dt, resumed)
 
     def __call__(self) -> int:
         with self.stop:
@@ -96,6 +112,8 @@ class HeadlessRun:
             except OutputError as exc:
                 return self.write_failed(exc)
             finally:
+                if self.probes is not None:
+                    self.probes.close()
                 if self.bar is not None:
                     update_bar(self.bar, self.sim)
                     self.bar.close()
@@ -106,6 +124,8 @@ class HeadlessRun:
 
         try:
             self.stop.raising = True
+            if self.probes is not None:
+                self.probes(self.sim)  # the row at t = 0 (none when resumed: it is kept)
             self.sim.run(self.scene.time.sim_time, on_frame=self.writer, on_step=self.on_step)
             self.stop.raising = False
             if self.every:
@@ -126,6 +146,8 @@ class HeadlessRun:
             raise
 
     def on_step(self, sim) -> None:
+        if self.probes is not None:
+            self.probes(sim)  # before a checkpoint of this step's clock, which keeps its row
         if self.every and sim.t >= self.next_checkpoint - 1e-12:
             while self.next_checkpoint <= sim.t + 1e-12:
                 self.next_checkpoint += self.every
@@ -138,6 +160,8 @@ class HeadlessRun:
 
     def checkpoint(self) -> None:
         self.run_info.update(frame_index=self.writer.index, next_checkpoint=self.next_checkpoint)
+        if self.probes is not None:
+            self.probes.sync()  # a resume keeps the rows up to the checkpoint's clock
         save_checkpoint(self.out, self.sim, self.run_info)
         self.checkpoint_t = self.sim.t
 
@@ -156,8 +180,13 @@ class HeadlessRun:
         return f"{frames}, the checkpoint of t = {t:.4g} s kept; continue with --resume {self.out}"
 
     def finish(self, status: str, **extra) -> None:
+        if self.probes is not None:
+            self.probes.sync()
         summary = {**self.sim.summary(), "status": status, **extra}
         summary.update(taichi_arch=self.arch, version=__version__, scene_parameters=dataclasses.asdict(self.scene))
+        if self.scene.probes:
+            probes = [{**dataclasses.asdict(p), "unit": PROBE_UNITS[p.kind]} for p in self.scene.probes]
+            summary.update(probes=probes, probes_file=PROBES_FILE)
         if self.run_info["resumed"]:
             summary["resumed"] = self.run_info["resumed"]
         write_json(self.out / "summary.json", summary)
