@@ -7,10 +7,10 @@ pressure (Shepard 1968), over the fluid particles j within the support of x:
 
 Dividing by the kernel sum makes the reading an average, so a probe on a wall face,
 where the wall cuts the kernel and only the fluid on one side contributes, reads the
-pressure of the first rows of fluid rather than a truncated sum. Those rows' centres sit
-about one and a half particle radii from the face on average (lattice spacing 2r, support
-4r), so on a floor under still water of depth H the reading is close to
-rho0 g (H - 1.5 r), not rho0 g H.
+pressure of the first rows of fluid rather than a truncated sum. With support 4r and
+lattice spacing 2r, the rows at r and 3r from the face contribute, weighted to a mean
+distance of about r: on the floor under still water of depth H the exact hydrostatic
+field would read rho0 g (H - r), not rho0 g H.
 
 A **height** probe reads the free-surface height above the floor (y = 0) at the probe's
 horizontal position (x in 2D, x and z in 3D; its vertical coordinate is not used): the
