@@ -50,7 +50,8 @@ EMPTY = -1.0e30  # m, the top of a column without fluid: below any floor
 @ti.data_oriented
 class ProbeSet:
     """The scene's probes on a simulation's fluid; ``sample()`` returns one value per
-    probe (Pa or m) at the current state."""
+    probe (Pa or m) at the current state. A sample visits every fluid particle once per
+    probe, without the grid: probes are few, and samples rarer than steps."""
 
     def __init__(self, probes, solver, state):
         self.count = len(probes)
