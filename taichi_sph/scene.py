@@ -439,7 +439,7 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
             if not isinstance(value, list) or not value:
                 raise SceneError(f"{source}: block: use one or more [[block]] tables")
             values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim, where) for k, b in enumerate(value))
-        elif key in ("probe", "probes"):  # "probes": the field, as summary.json's scene_parameters holds it
+        elif key == "probe":
             values["probes"] = _probes(value, source, dim, where)
         elif key in TOP_LEVEL:
             values[key] = _coerce(where(key), value, Scene.__annotations__[key], dim)

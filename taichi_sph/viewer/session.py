@@ -201,6 +201,8 @@ def scene_from_parameters(params: dict, name: str):
     data = clean(params)
     scene_name = data.pop("name", name)
     data["block"] = data.pop("blocks")
+    if "probes" in data:  # (the field's name; a scene file writes [[probe]])
+        data["probe"] = data.pop("probes")
     return parse_scene(data, scene_name, f"{name}/summary.json")
 
 
