@@ -2,6 +2,7 @@
 shifted), hydrostatic fit, the stability walk and bisection, failure classes."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -154,3 +155,11 @@ def test_binned_profile():
     assert prof["y"] == pytest.approx([0.005, 0.015, 0.035])
     assert prof["p_mean"] == pytest.approx([10.0, 5.0, 1.0]) and prof["count"] == [1, 2, 1]
     assert prof["p_std"] == pytest.approx([0.0, 1.0, 0.0])
+
+
+def test_the_package_ships_the_reference_it_falls_back_to():
+    """Without shared/data (a user's install), find_reference ends at the package's copy."""
+    from taichi_sph.bench import validation
+
+    shipped = Path(validation.__file__).resolve().parents[1] / "data" / validation.MARTIN_MOYCE
+    assert shipped.is_file() and len(load_reference(shipped)) > 5

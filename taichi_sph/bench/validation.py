@@ -26,12 +26,12 @@ def find_reference(name: str = MARTIN_MOYCE, root: Path | None = None) -> Path:
     project, then the package's copy."""
     import os
 
-    here = Path(__file__).resolve().parent.parent
+    package = Path(__file__).resolve().parents[1]  # taichi_sph/
     candidates = [Path(os.environ["TAICHI_SPH_DATA"]) / name] if os.environ.get("TAICHI_SPH_DATA") else []
-    for base in (root, Path.cwd(), here):
+    for base in (root, Path.cwd(), package.parent):
         if base is not None:
             candidates += [Path(base) / d / name for d in DATA_DIR_CANDIDATES]
-    candidates.append(Path(__file__).resolve().parent / "data" / name)
+    candidates.append(package / "data" / name)
     for c in candidates:
         if c.is_file():
             return c
