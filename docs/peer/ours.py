@@ -7,7 +7,7 @@ import sys
 import taichi as ti
 
 ti.init(arch=ti.cpu, log_level=ti.WARN)
-from taichi_sph import perf  # noqa: E402
+from taichi_sph.bench import perf  # noqa: E402
 
 out, sim_time, case, solver = sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4]
 row = perf.run_perf([case], solvers=(solver,), sim_time=sim_time, log=lambda _: None)[0]
