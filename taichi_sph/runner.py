@@ -7,7 +7,7 @@ and turns every way a run can end into a status, a file set and an exit code.
   checkpoint (whose temp file goes; the previous checkpoint stays); the summary still
   says ``interrupted``, and further signals wait until it is written;
 - diverged: ``last_good.npz`` (the last frame written; every step up to it passed the
-  health check), ``diverged_state.npz`` (the failing state), ``status: diverged``, exit 3;
+  health check; a resumed run with no frame yet names its checkpoint instead), ``diverged_state.npz`` (the failing state), ``status: diverged``, exit 3;
 - a file that cannot be written (disk full): one line naming it, exit 4 (1 for other
   write errors); the frames and checkpoint already written stay readable;
 - anything else: ``status: error`` and the exception goes on to the CLI.
@@ -227,17 +227,25 @@ class HeadlessRun:
         return EXIT_DISK_FULL if exc.disk_full else EXIT_ERROR
 
     def diverged(self, exc) -> int:
+        """Summary ``diverged``, the failing state, and the last good state: the last frame
+        written, or for a resumed run that diverged before its first frame the checkpoint
+        it resumed from (every step up to either passed the health check)."""
         w, sim = self.writer, self.sim
-        last_good = {"t": float(w.last["t"]), "frame": w.last_path.name, "file": "last_good.npz"}
-        self._save_npz("last_good.npz", w.last)
         self._save_npz("diverged_state.npz", frame_arrays(sim))
+        if w.last is not None:
+            last_good = {"t": float(w.last["t"]), "frame": w.last_path.name, "file": "last_good.npz"}
+            self._save_npz("last_good.npz", w.last)
+            what = "last good frame"
+        else:
+            from .checkpoint import CHECKPOINT
+
+            last_good = {"t": float(self.run_info["resumed"][-1]["t"]), "file": CHECKPOINT}
+            what = "no frame since the resume; last good state"
         self.finish(
             "diverged", reason=str(exc), diverged_at={"step": sim.metrics.steps, "t": sim.t}, last_good=last_good
         )
-        where = self.out / "last_good.npz"
-        print(
-            f"taichi_sph: diverged at {exc}; last good frame (t = {last_good['t']:.4g} s) in {where}", file=sys.stderr
-        )
+        where = self.out / last_good["file"]
+        print(f"taichi_sph: diverged at {exc}; {what} (t = {last_good['t']:.4g} s) in {where}", file=sys.stderr)
         return EXIT_DIVERGED
 
     def _save_npz(self, name: str, data: dict) -> None:

@@ -356,3 +356,20 @@ def test_divergence_writes_summary_and_last_good_frame_then_exits_3(tmp_path):
     assert float(good["t"]) == s["last_good"]["t"] < s["diverged_at"]["t"]
     assert all(np.all(np.isfinite(f["x"])) for f in _frames(out))
     assert np.array_equal(good["x"], load_frame(read_frames(out)[-1])["x"])
+
+
+def test_a_resumed_run_that_diverges_before_its_first_frame_points_at_its_checkpoint(tmp_path):
+    """Frames at t = 0 and 0.4 s, checkpoints every 10 ms, divergence at t = 0.054 s: the
+    run resumed from its last checkpoint diverges again before it writes a frame, and its
+    last good state is that checkpoint (exit 3, one line, the summary says so)."""
+    out = tmp_path / "resumed"
+    args = [*TINY, "--sim-time", "0.5", "--dt", "0.002", "--checkpoint-every", "0.01", "--frame-dt", "0.4"]
+    first = _python([*args, "--out", str(out)])
+    assert first.returncode == 3, first.stderr
+    again = _python([*args, "--resume", str(out)])
+    assert again.returncode == 3, again.stderr
+    assert again.stderr.count("\n") == 1 and "checkpoint.npz" in again.stderr
+    s = _summary(out)
+    resumed_t = s["resumed"][-1]["t"]
+    assert s["status"] == "diverged" and s["last_good"] == {"t": resumed_t, "file": "checkpoint.npz"}
+    assert 0 < resumed_t < s["diverged_at"]["t"]
