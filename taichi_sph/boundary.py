@@ -78,14 +78,9 @@ class ParticleWalls:
     def extrapolate_pass(self, g_scale):
         """p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf, >= 0,
         for the walls with fluid in their lists (no other wall's p is read)."""
-        self.extrapolate_span(g_scale, 0, self.solver.grid.n_near_static[None])
-
-    @ti.func
-    def extrapolate_span(self, g_scale, lo, hi):
-        """``extrapolate_pass`` for the walls near_static[lo:hi]."""
         s, grid = self.solver.state, self.solver.grid
         ti.loop_config(serialize=grid.serial_passes)
-        for q in range(lo, hi):
+        for q in range(grid.n_near_static[None]):
             b = grid.near_static[q]
             acc = ti.Vector([0.0, 0.0, 0.0, g_scale])
             self.solver.grid.for_each_neighbor(b, s.x, self._visit_pressure, acc)
@@ -128,10 +123,6 @@ class PlaneWalls:
 
     @ti.func
     def extrapolate_pass(self, g_scale):
-        pass
-
-    @ti.func
-    def extrapolate_span(self, g_scale, lo, hi):
         pass
 
     def prepare(self, solver) -> None:

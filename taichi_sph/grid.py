@@ -210,12 +210,12 @@ class HashGrid:
         if ti.static(self.gpu_scan):
             for s in range(self.table_size):  # the executor's inclusive sums are the next slot's start
                 self.start[s + 1] = self.count[s]
-        self.scatter_pass(x, 0, n, n_moving)
+        self.scatter_pass(x, n, n_moving)
         if ti.static(not self.serial_sort):
             self.order_slots(x, n)
-        self.most[None] = self.fill_pass(x, 0, n_moving, n, n_moving, on_list)
+        self.most[None] = self.fill_pass(x, n, n_moving, on_list)
         if ti.static(not self.serial_passes):  # (one thread appended in order already)
-            self.order_static_lists(0, self.n_near_static[None])
+            self.order_static_lists()
 
     @ti.func
     def order_slots(self, x: ti.template(), n):
@@ -236,10 +236,10 @@ class HashGrid:
                 self.sorted_x[k] = x[self.sorted_id[k]]
 
     @ti.func
-    def scatter_pass(self, x: ti.template(), lo, hi, n_moving):
-        """Particles lo..hi-1 into their sorted places (static ones' lists emptied)."""
+    def scatter_pass(self, x: ti.template(), n, n_moving):
+        """Particles 0..n-1 into their sorted places (static ones' lists emptied)."""
         ti.loop_config(serialize=self.serial_passes)
-        for i in range(lo, hi):
+        for i in range(n):
             k = self.start[self.slot[i]] + self.rank[i]
             self.sorted_id[k] = i
             if ti.static(self.distinct_slots and self.serial_sort):  # (else order_slots gathers them)
@@ -250,12 +250,12 @@ class HashGrid:
                 self.n_neighbors[i] = 0
 
     @ti.func
-    def fill_pass(self, x: ti.template(), lo, hi, n, n_moving, on_list: ti.template()):
-        """The lists of moving particles lo..hi-1, told to their static neighbours, and
+    def fill_pass(self, x: ti.template(), n, n_moving, on_list: ti.template()):
+        """The lists of the moving particles, told to their static neighbours, and
         ``on_list(i)``; returns the largest neighbour count."""
         most = 0
         ti.loop_config(serialize=self.serial_passes)
-        for i in range(lo, hi):
+        for i in range(n_moving):
             count = self._fill_list(i, x)
             self.n_neighbors[i] = self._pad_list(i, count)
             ti.atomic_max(most, count)
@@ -265,11 +265,11 @@ class HashGrid:
         return most
 
     @ti.func
-    def order_static_lists(self, lo, hi):
-        """Sort the lists of near_static[lo:hi] (walls): appended by several threads, their
+    def order_static_lists(self):
+        """Sort the lists of the walls in near_static: appended by several threads, their
         order would depend on timing, and the sums over them with it."""
         ti.loop_config(serialize=self.serial_passes)
-        for w in range(lo, hi):
+        for w in range(self.n_near_static[None]):
             b = self.near_static[w]
             m = ti.min(self.n_neighbors[b], self.max_neighbors)
             for k in range(1, m):

@@ -13,11 +13,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import wait_for
 
 from taichi_sph import backend, cli, memory
 from taichi_sph.checkpoint import FORMAT, identity, load_checkpoint, read_meta
@@ -297,11 +297,7 @@ def _popen(args, code: str | None = None):
 
 
 def _wait_for(path: Path, proc, timeout: float = 180.0) -> None:
-    end = time.monotonic() + timeout
-    while not path.exists():
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < end, f"{path} never appeared"
-        time.sleep(0.01)
+    wait_for(path, proc, timeout)
 
 
 # The run itself, with one change: while it writes the checkpoint of a stop, it sends

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import wait_for
 
 from taichi_sph import cli, memory
 from taichi_sph.boundary import make_boundary
@@ -263,11 +264,7 @@ def _popen(args):
 
 
 def _wait_for(path: Path, proc, timeout: float = 120.0) -> None:
-    end = time.monotonic() + timeout
-    while not path.exists():
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < end, f"{path} never appeared"
-        time.sleep(0.01)
+    wait_for(path, proc, timeout)
 
 
 def _frames(run: Path) -> list[dict]:

@@ -232,13 +232,9 @@ class Solver:
 
     @ti.func
     def density_pass(self):
-        self.density_span(0, self.n_fluid)
-
-    @ti.func
-    def density_span(self, lo, hi):
-        """``density_pass`` for fluid particles lo..hi-1 (the lists kept)."""
+        """rho of every fluid particle over the kept lists."""
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             self._density_one(i)
 
     @ti.func
@@ -382,7 +378,7 @@ class Solver:
         v_max, a_max, sum and max of the compression, non-finite and outside counts, the
         largest squared move since the lists were built. The compression's sum is taken
         in a fixed order (``scan.ordered_sum``): the same run gives the same numbers."""
-        stats = self.integrate_span(dt, 0, self.n_fluid)
+        stats = self._integrate_fluid(dt)
         stats[0], stats[1] = ti.sqrt(stats[0]), ti.sqrt(stats[1])
         stats[2] = ordered_sum(self._compression, self.n_fluid, self.sum_block, self.partial_sums)
         for k in ti.static(range(7)):
@@ -394,14 +390,14 @@ class Solver:
         return ti.max(self.state.rho[i] / self.rho0 - 1.0, 0.0)
 
     @ti.func
-    def integrate_span(self, dt, lo, hi):
-        """``integrate_pass`` for fluid particles lo..hi-1; returns the reduction with
-        v_max and a_max squared (and no compression sum)."""
+    def _integrate_fluid(self, dt):
+        """``integrate_pass``'s loop; returns the reduction with v_max and a_max squared
+        (and no compression sum)."""
         s = self.state
         v_max, a_max, err_max, bad, outside, moved = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         margin = self.support
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             a = s.a[i] + self.a_p[i]
             v = s.v[i] + dt * a
             x, v = self.boundary.collide(s.x[i] + dt * v, v)

@@ -134,14 +134,14 @@ class PCISPH(Solver):
     def _restart(self, nu: float, nu_b: float, g_scale: float, dt: float):
         """A redo's start: fluid pressure 0 (as Algorithm 1 starts), then ``forces_pass``
         at the new dt."""
-        self.zero_pressure_pass(0, self.n_fluid)
+        self.zero_pressure_pass()
         self.forces_pass(nu, nu_b, g_scale, dt)
 
     @ti.func
-    def zero_pressure_pass(self, lo, hi):
-        """Fluid pressure 0 for particles lo..hi-1."""
+    def zero_pressure_pass(self):
+        """Fluid pressure 0."""
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             self.state.p[i] = 0.0
 
     @ti.func
@@ -152,14 +152,9 @@ class PCISPH(Solver):
         theirs before the first use)."""
         if ti.static(self.warm):
             self.boundary.extrapolate_pass(g_scale)
-        self.first_prediction_pass(nu, nu_b, g_scale, dt, 0, self.n_fluid)
-
-    @ti.func
-    def first_prediction_pass(self, nu, nu_b, g_scale, dt, lo, hi):
-        """``forces_pass``'s loop, for fluid particles lo..hi-1."""
         s = self.state
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             s.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
             self._first_prediction(i, dt)
 
@@ -190,14 +185,14 @@ class PCISPH(Solver):
 
     @ti.kernel
     def _max_shift_sq(self) -> float:
-        return self.max_shift_sq_pass(0, self.n_fluid)
+        return self.max_shift_sq_pass()
 
     @ti.func
-    def max_shift_sq_pass(self, lo, hi):
-        """The largest |x* - x|^2 over fluid lo..hi-1: how far the prediction moves a particle."""
+    def max_shift_sq_pass(self):
+        """The largest |x* - x|^2 over fluid: how far the prediction moves a particle."""
         shift_sq = 0.0
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             ti.atomic_max(shift_sq, (self.x_pred[i] - self.state.x[i]).norm_sqr())
         return shift_sq
 
@@ -210,12 +205,12 @@ class PCISPH(Solver):
         error = 0.0
         if ti.static(self.params.final_check):
             self.boundary.extrapolate_pass(g_scale)
-            self.predict_pass(dt, 0, self.n_fluid)
+            self.predict_pass(dt)
             error = self.measure(delta)
         else:
             error = self.measure(delta)
             self.boundary.extrapolate_pass(g_scale)
-            self.predict_pass(dt, 0, self.n_fluid)
+            self.predict_pass(dt)
         return error
 
     @ti.func
@@ -223,7 +218,7 @@ class PCISPH(Solver):
         """rho* at x*, p += delta (rho* - rho0); the density error: max or mean over
         fluid of max(rho*/rho0 - 1, 0), the mean summed in a fixed order, so that the
         loop stops after the same iterations in every run."""
-        error = self.correct_pass(delta, 0, self.n_fluid)
+        error = self.correct_pass(delta)
         if ti.static(self.params.error_measure == "mean"):
             n = self.n_fluid
             error = ordered_sum(self._predicted_compression, n, self.sum_block, self.partial_sums) / ti.max(n, 1)
@@ -243,13 +238,13 @@ class PCISPH(Solver):
             self.state.p[i] = self.p_applied[i]
 
     @ti.func
-    def predict_pass(self, dt, lo, hi):
+    def predict_pass(self, dt):
         """a_p from the current pressure at x(t) (sec. 3), then v* = v + dt (a + a_p),
         x* = x + dt v*. The kernel gradients are computed anew each iteration: kept per
-        list slot, the forces pass that wrote them could not run as a SIMD loop (2D 5k:
-        0.19 ms more there against 0.03 ms less per iteration)."""
+        list slot, the forces pass that wrote them could not run as a SIMD loop, which
+        costs more than recomputing them."""
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             self._predict_one(i, self.pressure_accel_at(i, self.state.x), dt)
 
     @ti.func
@@ -261,12 +256,12 @@ class PCISPH(Solver):
         self.x_pred[i] = x
 
     @ti.func
-    def correct_pass(self, delta, lo, hi):
+    def correct_pass(self, delta):
         """rho* at x* by the shared density pass, then p += delta (rho* - rho0) (eq. 9);
-        returns the max over fluid lo..hi-1 of max(rho*/rho0 - 1, 0)."""
+        returns the max over fluid of max(rho*/rho0 - 1, 0)."""
         err_max = 0.0
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             rho_pred, _ = self.density_at(i, self.x_pred)
             self.rho_pred[i] = rho_pred
             rho_err = rho_pred - self.rho0

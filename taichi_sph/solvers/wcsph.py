@@ -53,14 +53,9 @@ class WCSPH(Solver):
         """Wall pressure, then one loop: non-pressure and pressure acceleration of each
         fluid particle (both read only what the density pass and the walls wrote)."""
         self.boundary.extrapolate_pass(g_scale)
-        self.forces_span(nu, nu_b, g_scale, 0, self.n_fluid)
-
-    @ti.func
-    def forces_span(self, nu, nu_b, g_scale, lo, hi):
-        """``forces_pass``'s loop, for fluid particles lo..hi-1."""
         s = self.state
         ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(lo, hi):
+        for i in range(self.n_fluid):
             s.a[i], self.a_p[i] = self.forces_at(i, nu, nu_b, g_scale)
 
     @ti.func
