@@ -59,7 +59,7 @@ class ParticleState:
         self.m = ti.field(float, n)  # kg (fluid) or Psi_b = rho0 V_b (boundary)
         self.n_neighbors = ti.field(ti.i32, n)  # fluid neighbours at the last density pass
         self.id = ti.field(ti.i32, n)  # the particle's index when loaded
-        self.persistent = (self.x, self.v, self.p, self.m, self.id)  # what a reorder must carry
+        self.persistent = (self.x, self.v, self.rho, self.p, self.m, self.id)  # what a reorder must carry
         self._tmp_vector = ti.Vector.field(dim, float, n)  # scratch for reorder()
         self._tmp_float = ti.field(float, n)
         self._tmp_int = ti.field(ti.i32, n)

@@ -106,6 +106,10 @@ class WCSPH:
     speed_of_sound: float = 0.0  # m/s; 0 -> 10 * sqrt(2 g H), H = top of the fluid (~1 % compression)
     stiffness: float = 0.0  # m^2/s^2, k of the linear EOS p = k (rho - rho0); 0 -> c^2
     clamp_pressure: bool = True  # negative pressure set to 0 (free surface)
+    # "summation": rho = sum_j m_j W_ij (the paper); "continuity": d rho / dt integrated,
+    # with delta-SPH density diffusion (Molteni & Colagrossi 2009; Fourtakas et al. 2019)
+    density: str = "summation"
+    density_diffusion: float = 0.1  # delta of the diffusion term (1); 0 = none
     # fraction of the support added to the neighbour-list radius (Verlet lists): lists are
     # rebuilt once a particle has moved half of it, not every step; 0 = every step
     neighbor_skin: float = 0.2
@@ -198,6 +202,7 @@ CHOICES = {
     ("physics", "kernel"): KERNELS,
     ("physics", "viscosity_model"): VISCOSITY_MODELS,
     ("wcsph", "eos"): EOS,
+    ("wcsph", "density"): ("summation", "continuity"),
     ("pcisph", "error_measure"): ("mean", "max"),
     ("output", "format"): FRAME_FORMATS,
     ("probe", "kind"): PROBE_KINDS,
@@ -213,6 +218,7 @@ NON_NEGATIVE = {
     ("wcsph", "speed_of_sound"),
     ("wcsph", "stiffness"),
     ("wcsph", "neighbor_skin"),
+    ("wcsph", "density_diffusion"),
     ("pcisph", "warm_start"),
     ("pcisph", "max_shift"),
     ("pcisph", "acoustic_cfl"),

@@ -101,6 +101,11 @@ class Solver:
         self.boundary_viscosity = scene.physics.boundary_viscosity
         self.has_viscosity = self.viscosity > 0 or self.boundary_viscosity > 0
         self.artificial = scene.physics.viscosity_model == "artificial"
+        # density from the continuity equation, integrated in time, instead of the kernel
+        # sum (WCSPH's option; see ``continuity_pass``); delta h c0 of its density diffusion
+        self.continuity = False
+        self.delta_h_c = 0.0
+        self.dt_rho = 0.0  # s, the last step's dt: the continuity update's (see continuity_pass)
         self.tank = tuple(scene.tank.size)
         self.a_p = ti.Vector.field(self.dim, float, max(state.n, 1))  # pressure acceleration
         self.gravity_scale = 1.0
@@ -137,11 +142,12 @@ class Solver:
         rebuild = self.rebuild_due
         if rebuild:
             self.sort_neighbors()
-        self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, rebuild)
+        self._forces(self.viscosity, self.boundary_viscosity, g_scale, dt, self.dt_rho, rebuild)
         self._lap("neighbours, density, forces")
         dt, retries = self.solve_pressure(dt)
         self._lap("pressure solve")
         self._integrate(dt, self._stats_out)
+        self.dt_rho = dt
         self._lap("integrate")
         return self.step_stats(dt, retries)
 
@@ -164,7 +170,7 @@ class Solver:
         return StepStats(v_max, a_max, err_avg, err_max, int(bad), int(outside), dt=dt, retries=retries)
 
     @ti.kernel
-    def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float, rebuild: ti.template()):
+    def _forces(self, nu: float, nu_b: float, g_scale: float, dt: float, dt_rho: float, rebuild: ti.template()):
         """Neighbour lists (after ``sort_neighbors``) and density, or the density alone
         over the kept lists, then the solver's ``forces_pass``."""
         if ti.static(rebuild):
@@ -172,6 +178,8 @@ class Solver:
             self.grid.lists_pass(s.x, s.n, self.n_fluid, self._density_one)
         else:
             self.density_pass()
+        if ti.static(self.continuity):
+            self.continuity_pass(dt_rho, g_scale)
         self.forces_pass(nu, nu_b, g_scale, dt)
 
     @ti.func
@@ -229,6 +237,8 @@ class Solver:
     @ti.kernel
     def compute_density(self):
         self.density_pass()
+        if ti.static(self.continuity):
+            self.continuity_pass(0.0, 1.0)  # the equation of state of the density held
 
     @ti.func
     def density_pass(self):
@@ -243,9 +253,45 @@ class Solver:
         per-particle ``_after_density``."""
         s = self.state
         rho_i, n_nb = self.density_at(i, s.x)
-        s.rho[i] = rho_i
         s.n_neighbors[i] = n_nb
-        self._after_density(i)
+        if ti.static(not self.continuity):
+            s.rho[i] = rho_i
+            self._after_density(i)
+
+    @ti.func
+    def continuity_pass(self, dt_rho, g_scale):
+        """rho += dt_rho d rho / dt, the rate at the current x and v, then the solver's
+        ``_after_density``. Run at the start of a step, it is the density half of the
+        symplectic Euler step that moved the particles: v and x of the last step first, then
+        rho with that v (forward Euler in both grows the acoustic modes without bound)."""
+        s = self.state
+        ti.loop_config(serialize=self.grid.serial_passes)
+        for i in range(self.n_fluid):
+            acc = ti.Vector([0.0, g_scale])
+            self.grid.for_each_neighbor(i, s.x, self._visit_continuity, acc)
+            self.drho[i] = acc[0]
+        ti.loop_config(serialize=self.grid.serial_passes)
+        for i in range(self.n_fluid):
+            s.rho[i] += dt_rho * self.drho[i]
+            self._after_density(i)
+
+    @ti.func
+    def _visit_continuity(self, i, j, r_ij, acc: ti.template()):
+        """d rho_i / dt from neighbour j: the continuity equation (walls at rest, of mass
+        Psi_b) and, between fluid particles, the density diffusion of ``terms``, less its
+        hydrostatic part rho_ji^H = rho0 g . r_ji / c_eos^2 (dp/drho = c_eos^2 at rho0)."""
+        s = self.state
+        grad_w = self.W.grad(r_ij)
+        rate = terms.continuity_term(s.m[j], s.v[i] - s.v[j], grad_w)
+        if ti.static(self.delta_h_c > 0):
+            fluid = j < self.n_fluid
+            rho_j = ti.select(fluid, s.rho[j], self.rho0)
+            rho_hydro_ji = self.rho0 * acc[1] * self.gravity.dot(-r_ij) / self.eos_slope
+            diffusion = terms.density_diffusion_term(
+                self.delta_h_c, s.m[j] / rho_j, s.rho[i] - rho_j, rho_hydro_ji, r_ij, self.h_s, grad_w
+            )
+            rate += ti.select(fluid, diffusion, 0.0)
+        acc[0] += rate
 
     @ti.func
     def density_at(self, i, x: ti.template()):

@@ -4,10 +4,18 @@ Pressure from an equation of state, then one pressure-acceleration pass. The Tai
 equation (eq. 7) p = B ((rho/rho0)^gamma - 1), B = rho0 c^2 / gamma, with c chosen so
 density varies about 1 % (sec. 3); the report's linear EOS p = k (rho - rho0) is the
 option ``eos = "linear"``.
+
+Density: the kernel sum of the paper (``density = "summation"``), or the continuity
+equation integrated in time with delta-SPH density diffusion (``"continuity"``; see
+``Solver._continuity_pair``), which keeps the pressure free of particle noise. With the
+continuity equation the fluid starts at the hydrostatic density of its column
+(``hydrostatic_density``), so still water starts at rest.
 """
 
+import numpy as np
 import taichi as ti
 
+from ..scene import UP_AXIS
 from .base import Solver
 
 
@@ -39,6 +47,12 @@ class WCSPH(Solver):
         else:
             self.eos_stiffness = w.stiffness if w.stiffness > 0 else self.c**2  # k, m^2/s^2
         self.clamp = w.clamp_pressure
+        # dp/drho at rho0, m^2/s^2: c^2 for Tait (gamma B / rho0), k for the linear EOS
+        self.eos_slope = self.c**2 if w.eos == "tait" else self.eos_stiffness
+        self.continuity = w.density == "continuity"
+        if self.continuity:
+            self.delta_h_c = w.density_diffusion * self.h_s * self.c  # delta h c0, m^2/s
+            self.drho = ti.field(float, max(state.n_fluid, 1))  # kg/m^3/s, d rho / dt
 
     def neighbor_skin(self, scene) -> float:
         return scene.wcsph.neighbor_skin
@@ -57,6 +71,30 @@ class WCSPH(Solver):
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             s.a[i], self.a_p[i] = self.forces_at(i, nu, nu_b, g_scale)
+
+    def prepare(self) -> None:
+        if self.continuity:
+            x = self.state.x.to_numpy()[: self.n_fluid]
+            rho = np.full(self.state.n + 1, self.rho0)
+            if self.scene.physics.gravity_ramp == 0:  # a ramp starts without gravity: at rho0
+                rho[: self.n_fluid] = self.hydrostatic_density(x)
+            self.state.rho.from_numpy(rho.astype(self.state.rho.to_numpy().dtype))
+        super().prepare()
+
+    def hydrostatic_density(self, x: np.ndarray) -> np.ndarray:
+        """kg/m^3 at rest under gravity: p = rho0 g d, d the depth below the top of the
+        particle's lattice column (the highest fluid particle above it, plus r), and rho
+        from the equation of state."""
+        up = UP_AXIS
+        g = float(np.linalg.norm(self.scene.gravity))
+        columns = np.floor(np.delete(x, up, axis=1) / (2.0 * self.radius)).astype(np.int64)
+        keys = np.unique(columns, axis=0, return_inverse=True)[1].reshape(-1)
+        top = np.full(keys.max() + 1, -np.inf)
+        np.maximum.at(top, keys, x[:, up])
+        p = self.rho0 * g * (top[keys] + self.radius - x[:, up])
+        if self.scene.wcsph.eos == "tait":
+            return self.rho0 * (1.0 + p / self.eos_stiffness) ** (1.0 / self.gamma)
+        return self.rho0 + p / self.eos_stiffness
 
     @ti.func
     def pressure_pass(self, dt, g_scale):
