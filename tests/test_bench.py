@@ -4,12 +4,13 @@ the stiffness sweep, bench.csv / bench.json and the charts; bad flags exit with 
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from taichi_sph.bench import command as bench
 from taichi_sph.bench import plots as bench_plots
 
-TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, T_end=0.5)
+TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, pressure_radii=(0.03,), T_end=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +80,20 @@ def test_format_row_names_the_failure():
 def test_bad_flags_exit_2(argv, capsys):
     assert bench.main(argv) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_pressure_rows_measure_the_wall_probe(tiny_bench):
+    """The Buchner case at 200 particles: a row per solver with the probe's series and the
+    four measures; the flow reaches the far wall (impact) near the experiment's T = 2.6."""
+    out, results = tiny_bench
+    rows = [r for r in results["rows"] if r["group"] == "pressure"]
+    assert {r["solver"] for r in rows} == {"wcsph", "pcisph"}
+    for r in rows:
+        assert r["status"] == "ok" and r["probe"] == "P1"
+        TP = np.asarray(r["probe_TP"])
+        assert TP[-1, 0] > 6.5 and TP[:, 1].min() >= 0.0
+        assert 2.0 < r["impact_T"] < 3.2 and 0.2 < r["level_P"] < 1.2 and r["noise_P"] >= 0.0
+        assert 5.2 <= r["second_peak_T"] <= 6.5
+    ref = results["reference"]["pressure"]["dam_break_buchner"]["probes"]["P1"]
+    assert ref["impact_T"] == pytest.approx(2.59, abs=0.05) and ref["level_P"] == pytest.approx(0.54, abs=0.02)
+    assert (out / "pressure.png").is_file()

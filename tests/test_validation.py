@@ -163,3 +163,31 @@ def test_the_package_ships_the_reference_it_falls_back_to():
 
     shipped = Path(validation.__file__).resolve().parents[1] / "data" / validation.MARTIN_MOYCE
     assert shipped.is_file() and len(load_reference(shipped)) > 5
+
+
+def test_pressure_metrics_of_a_synthetic_probe():
+    """A step to P = 0.55 at T = 2.6 with a 200 Hz ripple of amplitude 0.1 (RMS 0.0707)
+    and a bump at T = 5.8: impact, level, noise and second peak come back."""
+    from taichi_sph.bench.validation import pressure_metrics
+
+    g, H, rho0 = 9.81, 0.6, 1000.0
+    t = np.arange(0.0, 1.7, 1e-3)
+    T = t * np.sqrt(g / H)
+    P = np.where(T > 2.6, 0.55, 0.0) + np.where(T > 2.6, 0.1 * np.sin(2 * np.pi * 200 * t), 0.0)
+    P += 0.4 * np.exp(-(((T - 5.8) / 0.1) ** 2))
+    m = pressure_metrics(t, P * rho0 * g * H, rho0, g, H, (3.2, 5.2), (5.2, 6.5))
+    assert m.impact_T == pytest.approx(2.6, abs=0.01)
+    assert m.level == pytest.approx(0.55, abs=0.01)
+    assert m.noise == pytest.approx(0.1 / np.sqrt(2), rel=0.05)
+    assert m.second_peak_T == pytest.approx(5.8, abs=0.01)
+
+
+def test_the_package_ships_the_wall_pressure_references():
+    from taichi_sph.bench import validation
+    from taichi_sph.bench.runs import PRESSURE_CASES
+
+    data = Path(validation.__file__).resolve().parents[1] / "data"
+    for case in PRESSURE_CASES.values():
+        for name in case.references.values():
+            ref = load_reference(data / name)
+            assert len(ref) > 20 and ref[:, 1].max() > 0.5, name

@@ -1,6 +1,6 @@
 """``python -m taichi_sph bench``: the validation bench, and with ``--perf`` the throughput cases.
 
-One process, one Taichi runtime, four groups of runs on the 2D scenes:
+One process, one Taichi runtime, six groups of runs:
 
 - ``accuracy``: ``dam_break_2d`` to T = t sqrt(2 g / a) = 3 per solver and resolution; the
   surge front Z = x / a against Martin & Moyce (1952), raw and with the experiment moved
@@ -10,6 +10,11 @@ One process, one Taichi runtime, four groups of runs on the 2D scenes:
   the health check reports the run diverged; 2 resolutions per solver.
 - ``stiffness``: WCSPH with the speed of sound lowered by sqrt(2) until the compression
   (per-step maximum of rho / rho0 - 1, averaged over the run) exceeds 3 %.
+- ``pressure``: ``dam_break_buchner`` (2D) per solver at two resolutions; the far-wall
+  probe's P = p / (rho0 g H) against T = t sqrt(g / H) beside Buchner (2002): impact time,
+  level, noise, time of the second peak.
+- ``obstacle``: ``dam_break_obstacle`` (3D, SPHERIC Test 2) the same way, probes P1 and P3
+  on the box beside Kleefsman et al. (2005).
 
 Writes ``bench.csv`` and ``bench.json`` after every run (an interrupted bench keeps what
 it measured) and the charts of :mod:`taichi_sph.bench.plots` at the end. The schema is
@@ -58,6 +63,10 @@ def accuracy_text(row: dict) -> str | None:
     """Front RMS raw / shifted for a dam break, fitted slope / bottom pressure for still water."""
     if row.get("front_rms_pct") is not None:
         return f"Z rms {row['front_rms_pct']:.1f}% / {row['front_rms_shifted_pct']:.1f}% dT"
+    if row.get("probe"):
+        if row.get("impact_T") is None:
+            return f"{row['probe']}: -"
+        return f"{row['probe']} T0 {row['impact_T']:.2f} P {row['level_P']:.2f} ~{row['noise_P']:.2f}"
     if row.get("hydro_slope_error_pct") is not None:
         return f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%"
     return None
@@ -174,6 +183,8 @@ def run_validation(plan: Plan, groups: tuple[str, ...], out: Path, arch: str) ->
         "hydrostatic": bench.hydrostatic,
         "stability": bench.stability_walks,
         "stiffness": bench.stiffness_sweep,
+        "pressure": bench.pressure,
+        "obstacle": bench.obstacle,
     }
     for group in groups:
         steps[group]()

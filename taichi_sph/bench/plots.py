@@ -4,6 +4,8 @@ front.png           Z(T) of every dam-break run over Martin & Moyce (1952), raw 
 hydrostatic.png     p(y) of the settled still water against rho0 g (H - y)
 speed_accuracy.png  error against wall seconds per simulated second, one curve per solver
 stability.png       the fixed-dt walk to divergence, and WCSPH compression against c
+pressure.png        the Buchner dam break's wall probe P(T) over the experiment's scatter
+obstacle.png        the probes on the box of the SPHERIC dam break over Kleefsman et al.
 """
 
 from __future__ import annotations
@@ -64,6 +66,8 @@ def plot_all(results: dict, out: Path) -> list[Path]:
         ("hydrostatic", plot_hydrostatic),
         ("speed_accuracy", plot_speed_accuracy),
         ("stability", plot_stability),
+        ("pressure", lambda plt, res: plot_pressure(plt, res, "pressure")),
+        ("obstacle", lambda plt, res: plot_pressure(plt, res, "obstacle")),
     ):
         fig = draw(plt, results)
         if fig is None:
@@ -228,5 +232,36 @@ def plot_stability(plt, results):
         _plain_log_axis(sx.yaxis)
         sx.grid(alpha=0.3, which="both")
         sx.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_pressure(plt, results, group: str):
+    """One panel per probe: P(T) of each run over the experiment's scatter, the level
+    window shaded."""
+    from .validation import find_reference, load_reference
+
+    rows = [r for r in results["rows"] if r["group"] == group and r.get("probe_TP")]
+    if not rows:
+        return None
+    scene = rows[0]["scene"]
+    ref = results["reference"]["pressure"][scene]
+    probes = list(ref["probes"])
+    fig, axes = plt.subplots(len(probes), 1, figsize=(10, 3.6 * len(probes)), squeeze=False)
+    radii = _radii(rows)
+    for ax, probe in zip(axes[:, 0], probes):
+        ax.axvspan(*ref["level_window_T"], color="0.93", zorder=0)
+        data = load_reference(find_reference(ref["probes"][probe]["file"]))
+        ax.plot(data[:, 0], data[:, 1], "ko", ms=4, mfc="none", label=ref["experiment"], zorder=3)
+        for r in (r for r in rows if r["probe"] == probe):
+            TP = np.asarray(r["probe_TP"])
+            ls = ("-", "--", ":", "-.")[radii.index(r["radius_m"]) % 4]
+            extra = f", level {r['level_P']:.2f}, noise {r['noise_P']:.2f}" if r.get("level_P") is not None else ""
+            ax.plot(TP[:, 0], TP[:, 1], ls, lw=0.7, color=COLORS[r["solver"]], label=_label(r) + extra)
+        top = max(2.0, 1.3 * float(np.max(data[:, 1])))
+        ax.set(xlabel="T = t sqrt(g/H)", ylabel=f"P = p / (rho0 g H) at {probe}", ylim=(-0.1, top))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{scene}: wall pressure (level and noise over the shaded window)", fontsize=10)
     fig.tight_layout()
     return fig

@@ -1,7 +1,8 @@
-"""The bench's runs: plans, one run to a row, the four groups, the summary, bench.csv.
+"""The bench's runs: plans, one run to a row, the groups, the summary, bench.csv.
 
 A row is a flat dict of :data:`COLUMNS` (plus json-only series: ``front_TZ`` for a dam
-break, ``hydro`` for still water). Wall time excludes each run's first step, which
+break, ``hydro`` for still water, ``probe_TP`` for a wall-pressure probe; a run with
+several probes gives a row per probe). Wall time excludes each run's first step, which
 compiles the kernels. Runs are deterministic, so a case asked for twice is run once.
 """
 
@@ -15,6 +16,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..io import atomic_write, write_json
 from ..scene import load_scene
 from .validation import (
@@ -26,17 +29,42 @@ from .validation import (
     hydrostatic_fit,
     largest_stable,
     load_reference,
+    pressure_metrics,
     refine_stable,
 )
 
 DAM, STILL = "dam_break_2d", "still_water_2d"
+BUCHNER, OBSTACLE = "dam_break_buchner", "dam_break_obstacle"
+
+
+@dataclass(frozen=True)
+class PressureCase:
+    """A wall-pressure experiment: its probes' reference files, the windows of T = t sqrt(g/H)."""
+
+    references: dict  # probe name -> reference CSV of (T, P = p / (rho0 g H))
+    experiment: str
+    level_window: tuple[float, float]
+    peak_window: tuple[float, float] | None  # where the second peak is looked for
+    T_end: float
+
+
+PRESSURE_CASES = {
+    BUCHNER: PressureCase({"P1": "buchner_2002_pressure_p1.csv"}, "Buchner (2002)", (3.2, 5.2), (5.2, 6.5), 6.9),
+    OBSTACLE: PressureCase(
+        {"P1": "kleefsman_2005_pressure_p1.csv", "P3": "kleefsman_2005_pressure_p3.csv"},
+        "Kleefsman et al. (2005)",
+        (3.0, 5.0),
+        None,
+        5.0,
+    ),
+}
 
 SCHEMA = "taichi_sph.bench/1"
 SOLVERS = ("wcsph", "pcisph")
 WINDOW_T = (0.8, 3.0)  # where the front error is measured
 SQRT2 = math.sqrt(2.0)
 COMPRESSION_LIMIT_PCT = 3.0  # stiffness sweep stops above this
-GROUPS = ("accuracy", "hydrostatic", "stability", "stiffness")
+GROUPS = ("accuracy", "hydrostatic", "stability", "stiffness", "pressure", "obstacle")
 
 COLUMNS = (  # one row per run, in CSV order; units in the names
     "id", "group", "scene", "solver", "dim", "particles", "radius_m",
@@ -48,6 +76,7 @@ COLUMNS = (  # one row per run, in CSV order; units in the names
     "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct",
     "front_rms_b_pct", "front_rms_b_shifted_pct",
     "hydro_slope_error_pct", "hydro_bottom_error_pct",
+    "probe", "impact_T", "level_P", "noise_P", "second_peak_T",
 )  # fmt: skip
 
 
@@ -64,12 +93,16 @@ class Plan:
     refine_steps: int  # geometric bisections of the last stable / first unstable bracket
     stiffness_radius: float
     stiffness_steps: int  # at most this many sqrt(2) cuts of the speed of sound
+    pressure_radii: tuple[float, ...] = ()  # the Buchner dam break's
+    obstacle_radii: tuple[float, ...] = ()  # the dam break against a box (3D)
     T_end: float = 3.0  # dimensionless end time of every dam-break run
 
 
 PLANS = {
-    "quick": Plan("quick", (0.01, 0.005), (0.01,), 2.0, (0.01, 0.005), 8, 0, 0.01, 6),
-    "full": Plan("full", (0.01, 0.005, 0.0025), (0.01, 0.005), 2.0, (0.01, 0.005), 10, 2, 0.005, 8),
+    "quick": Plan("quick", (0.01, 0.005), (0.01,), 2.0, (0.01, 0.005), 8, 0, 0.01, 6, (0.012, 0.006), (0.04,)),
+    "full": Plan(
+        "full", (0.01, 0.005, 0.0025), (0.01, 0.005), 2.0, (0.01, 0.005), 10, 2, 0.005, 8, (0.006, 0.004), (0.02, 0.015)
+    ),
 }
 
 
@@ -85,16 +118,20 @@ class Case:
 
 # --- one run ----------------------------------------------------------------------
 def run_case(case: Case, row_id: int) -> tuple[dict, object]:
-    """Run one case to its end or to the health check's verdict; returns (row, sim)."""
+    """Run one case to its end or to the health check's verdict; returns (row, sim). A
+    scene with probes records them every ``output.probe_dt`` as the run does
+    (``sim.probe_series``: rows of t, then one value per probe)."""
     from ..simulation import Diverged, Simulation
 
     scene = load_scene(case.scene, case.overrides)
     sim = Simulation(scene, solver=case.solver)
     first = {"dt_initial_s": sim.dt}
+    record = probe_recorder(sim)
 
     def on_step(s):
         if s.metrics.steps == 1:
             first.update(wall_s=s.metrics.wall_s, t=s.t)
+        record(s)
 
     status, reason = "ok", ""
     try:
@@ -143,6 +180,28 @@ def make_row(case: Case, row_id: int, sim, status: str, reason: str, first: dict
     }
 
 
+def probe_recorder(sim):
+    """A per-step callback that appends (t, values...) to ``sim.probe_series`` at t = 0 and
+    at the first step past each multiple of ``output.probe_dt`` (as probes.csv)."""
+    sim.probe_series = []
+    if not sim.scene.probes:
+        return lambda s: None
+    from ..probes import ProbeSet
+
+    probes = ProbeSet(sim.scene.probes, sim.solver, sim.state)
+    probe_dt = sim.scene.output.probe_dt
+    last = [-1]
+
+    def record(s):
+        slot = math.floor((s.t + 1e-12) / probe_dt)
+        if slot > last[0]:
+            s.probe_series.append([s.t, *probes.sample().tolist()])
+            last[0] = slot
+
+    record(sim)
+    return record
+
+
 # --- measurements on a finished run ----------------------------------------------------
 def dam_geometry(scene) -> tuple[float, float]:
     """(a, g): column width in m and |g| in m/s^2."""
@@ -165,6 +224,44 @@ def add_front(row: dict, sim, references: dict) -> None:
             row[f"front_rms{key}{suffix}_pct"] = 100.0 * err.rms
             if not key:
                 row[f"front_max{suffix}_pct"] = 100.0 * err.max
+
+
+def probe_rows(row: dict, sim) -> list[dict]:
+    """One row per probe of a wall-pressure case: P = p / (rho0 g H) against T = t sqrt(g / H)
+    (json: ``probe_TP``), impact, level, noise and second peak (``pressure_metrics``)."""
+    scene, case = sim.scene, PRESSURE_CASES[sim.scene.name]
+    H, rho0 = scene.fluid_height, scene.physics.rest_density
+    g = math.sqrt(sum(c * c for c in scene.gravity))
+    series = np.asarray(sim.probe_series, float).reshape(-1, len(scene.probes) + 1)
+    rows = []
+    for k, probe in enumerate(scene.probes):
+        out = {**row, "probe": probe.name}
+        t, p = series[:, 0], series[:, k + 1]
+        out["probe_TP"] = np.column_stack([t * math.sqrt(g / H), p / (rho0 * g * H)]).round(5).tolist()
+        if row["status"] == "ok" and len(t) > 2:
+            m = pressure_metrics(t, p, rho0, g, H, case.level_window, case.peak_window)
+            out |= {"impact_T": m.impact_T, "level_P": m.level, "noise_P": m.noise, "second_peak_T": m.second_peak_T}
+        rows.append(out)
+    return rows
+
+
+def experiment_metrics(scene_name: str) -> dict:
+    """The experiments' own impact, level and second peak, from their scatter: impact the
+    first T with P > 0.3, level the mean P in the window, peak the T of the largest P."""
+    case = PRESSURE_CASES[scene_name]
+    out = {}
+    for probe, name in case.references.items():
+        ref = load_reference(find_reference(name))
+        ref = ref[np.argsort(ref[:, 0])]
+        hit = ref[ref[:, 1] > 0.3]
+        level = ref[(ref[:, 0] >= case.level_window[0]) & (ref[:, 0] <= case.level_window[1]), 1]
+        entry = {"file": name, "impact_T": float(hit[0, 0]) if len(hit) else None}
+        entry["level_P"] = float(level.mean()) if len(level) else None
+        if case.peak_window:
+            win = ref[(ref[:, 0] >= case.peak_window[0]) & (ref[:, 0] <= case.peak_window[1])]
+            entry["second_peak_T"] = float(win[np.argmax(win[:, 1]), 0]) if len(win) else None
+        out[probe] = entry
+    return out
 
 
 def add_hydrostatics(row: dict, sim) -> None:
@@ -213,11 +310,21 @@ class Bench:
                 add_front(row, sim, self.references)
             if case.group == "hydrostatic" and row["status"] == "ok":
                 add_hydrostatics(row, sim)
+            if case.scene in PRESSURE_CASES:
+                first, *more = probe_rows(row, sim)
+                self.add(first)
+                for extra in more:
+                    self.add({**extra, "id": len(self.rows), "reused_from": first["id"]})
+                self.done[key] = first
+                return first
             self.done[key] = row
+        self.add(row)
+        return row
+
+    def add(self, row: dict) -> None:
         self.rows.append(row)
         self.on_row(row)
         self.save()
-        return row
 
     # groups
     def accuracy(self) -> None:
@@ -235,6 +342,23 @@ class Bench:
             for solver in SOLVERS:
                 self.stability.append(self.walk(solver, radius))
                 self.save()
+
+    def pressure(self) -> None:
+        self.wall_pressure("pressure", BUCHNER, self.plan.pressure_radii)
+
+    def obstacle(self) -> None:
+        self.wall_pressure("obstacle", OBSTACLE, self.plan.obstacle_radii, solvers=("pcisph", "wcsph"))
+
+    def wall_pressure(self, group: str, scene_name: str, radii, solvers=SOLVERS) -> None:
+        """Each radius and solver to the case's T_end (T = t sqrt(g / H))."""
+        if not radii:
+            return
+        scene = load_scene(scene_name)
+        g = math.sqrt(sum(c * c for c in scene.gravity))
+        until = PRESSURE_CASES[scene_name].T_end / math.sqrt(g / scene.fluid_height)
+        for radius in radii:
+            for solver in solvers:
+                self.run(Case(group, scene_name, solver, until, {"particles.radius": radius}))
 
     def walk(self, solver: str, radius: float) -> dict:
         """Raise the fixed dt by sqrt(2) from the adaptive start step until a run diverges."""
@@ -312,6 +436,16 @@ class Bench:
                 "gate_shift_T": GATE_SHIFT_T,
                 "window_T": list(WINDOW_T),
                 "T_end": self.plan.T_end,
+                "pressure": {
+                    name: {
+                        "experiment": case.experiment,
+                        "level_window_T": list(case.level_window),
+                        "peak_window_T": list(case.peak_window) if case.peak_window else None,
+                        "probes": experiment_metrics(name),
+                    }
+                    for name, case in PRESSURE_CASES.items()
+                    if any(r["scene"] == name for r in self.rows)
+                },
             },
             "plan": self.plan.__dict__,
             "columns": list(COLUMNS),

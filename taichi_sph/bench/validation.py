@@ -161,3 +161,62 @@ def binned_profile(y: np.ndarray, p: np.ndarray, width: float) -> dict[str, list
         out["p_std"].append(float(p[sel].std()))
         out["count"].append(int(sel.sum()))
     return out
+
+
+# --- wall pressure at a probe (Buchner 2002; Kleefsman et al. 2005) ------------------
+IMPACT_P = 0.3  # P = p / (rho0 g H) above which the flow has reached the probe
+
+
+@dataclass(frozen=True)
+class PressureMetrics:
+    impact_T: float  # first T with P > IMPACT_P (nan: never)
+    level: float  # mean P over the level window
+    noise: float  # RMS of P about its running mean (NOISE_WINDOW_T wide) in the level window
+    second_peak_T: float  # T of the largest P in the second-peak window (nan: no window)
+
+
+NOISE_WINDOW_T = 0.2
+
+
+def pressure_metrics(
+    t: np.ndarray,
+    p: np.ndarray,
+    rho0: float,
+    g: float,
+    H: float,
+    level_window: tuple[float, float],
+    peak_window: tuple[float, float] | None = None,
+) -> PressureMetrics:
+    """Impact time, level, noise and second-peak time of a probe's series, in the
+    experiments' units T = t sqrt(g / H) and P = p / (rho0 g H).
+
+    The noise is what a smooth pressure would not have: P minus its running mean over
+    NOISE_WINDOW_T (a centred box average of the samples within +-0.1 T), RMS over the
+    level window. Samples are assumed evenly spaced in t (``output.probe_dt``)."""
+    T = np.asarray(t, float) * math.sqrt(g / H)
+    P = np.asarray(p, float) / (rho0 * g * H)
+    hit = np.nonzero(P > IMPACT_P)[0]
+    impact = float(T[hit[0]]) if hit.size else float("nan")
+    inside = (T >= level_window[0]) & (T <= level_window[1])
+    level = float(P[inside].mean()) if inside.any() else float("nan")
+    noise = float("nan")
+    if inside.sum() > 2:
+        dT = float(np.median(np.diff(T)))
+        half = max(1, round(0.5 * NOISE_WINDOW_T / dT))
+        kernel = np.ones(2 * half + 1) / (2 * half + 1)
+        running = np.convolve(P, kernel, mode="same")
+        valid = np.zeros_like(inside)
+        valid[half : len(P) - half] = True  # the running mean is whole there
+        sel = inside & valid
+        noise = float(np.sqrt(np.mean((P[sel] - running[sel]) ** 2))) if sel.any() else float("nan")
+    peak = float("nan")
+    if peak_window is not None:
+        win = (T >= peak_window[0]) & (T <= peak_window[1])
+        if win.any():
+            peak = float(T[win][np.argmax(P[win])])
+    return PressureMetrics(impact, level, noise, peak)
+
+
+def load_probe_reference(name: str) -> np.ndarray:
+    """(n, 2) array of (T, P) from a reference pressure CSV ('#' comments, 'T,P' header)."""
+    return load_reference(find_reference(name))
