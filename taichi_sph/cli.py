@@ -66,7 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cfl", type=number(high=1.0), help="CFL number in (0, 1] multiplying every time-step bound")
     p.add_argument("--tolerance", type=positive, metavar="PCT", help="PCISPH density error tolerance in %%")
     p.add_argument("--frame-dt", type=positive, metavar="S", help="simulated seconds between frames")
-    p.add_argument("--format", choices=("npz", "ply", "vtk"), help="frame file format (default npz)")
+    p.add_argument(
+        "--format",
+        choices=("npz", "ply", "vtk"),
+        help="frame files: npz (numpy arrays, what 'view' replays; the default), ply (binary, position, "
+        "velocity, density, pressure), vtk (for ParaView: binary .vtp frames with velocity, speed, density "
+        "and pressure, DIR/frames.pvd to open them as a time series, the walls in DIR/walls.vtp)",
+    )
     p.add_argument("--arch", default="auto", choices=ARCHES, help="Taichi backend (auto: cuda if present, else cpu)")
     p.add_argument("--f64", action="store_true", help="double precision fields (default f32)")
     p.add_argument("--headless", action="store_true", help="never open a window")

@@ -103,7 +103,9 @@ def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:
     grid_table += (n // 1024 + 3) * INT  # flag_block_sum, flag_start's extra entry, n_moving
     fields = (n + 1) * per_particle + grid_table  # (+ 1: the state's ghost slot)
     staging = n * dim * 8 * 4  # float64 lattice, meshgrid, unique keys, concatenation
-    frame = n_fluid * (2 * dim + 2) * 4 + 1024  # float32 x v rho p, uncompressed
+    # float32 x v rho p, uncompressed (npz); ply: x v in 3D; vtp: also speed, and a vertex cell (2 x int64)
+    per_frame = {"npz": (2 * dim + 2) * 4, "ply": 8 * 4, "vtk": 9 * 4 + 16}[scene.output.format]
+    frame = n_fluid * per_frame + 2048  # + the file's header
     return Estimate(n_fluid, n_boundary, int(fields), int(staging), int(frame), (n + 1) * slots, table)
 
 
@@ -198,7 +200,9 @@ def check_resources(
         )
     if out_dir is not None:
         frames = int(scene.time.sim_time / scene.time.frame_dt) + 1
-        need_disk = frames * e.frame_bytes * (3 if scene.output.format == "vtk" else 1)  # vtk is ASCII
+        need_disk = frames * e.frame_bytes
+        if scene.output.format == "vtk":
+            need_disk += e.n_boundary * (3 * 4 + 16) + 1024  # walls.vtp, written once
         what = f"{frames:,} frames"
         if checkpoints:  # every field, uncompressed; the new one is written beside the old
             need_disk += 2 * e.field_bytes

@@ -81,9 +81,16 @@ class ParticleState:
 
     def fluid(self, name: str) -> np.ndarray:
         """A copy of one field for the fluid particles only, in id order."""
-        values = getattr(self, name).to_numpy()[: self.n_fluid]
+        return self._in_id_order(name, 0, self.n_fluid)
+
+    def boundary(self, name: str) -> np.ndarray:
+        """A copy of one field for the boundary particles only, in id order."""
+        return self._in_id_order(name, self.n_fluid, self.n)
+
+    def _in_id_order(self, name: str, lo: int, hi: int) -> np.ndarray:
+        values = getattr(self, name).to_numpy()[lo:hi]  # slots lo..hi-1 hold ids lo..hi-1
         out = np.empty_like(values)
-        out[self.id.to_numpy()[: self.n_fluid]] = values
+        out[self.id.to_numpy()[lo:hi] - lo] = values
         return out
 
     def reorder(self, order, lo: int, count: int) -> None:

@@ -89,6 +89,7 @@ class HeadlessRun:
         self.run_info = run
         self.writer = FrameWriter(self.out, scene.output.format, run.get("frame_index", 0))
         self.writer.remove_from(self.writer.index)  # frames after the checkpoint are recomputed
+        self.writer.write_walls(sim)  # format vtk: walls.vtp, once per run folder
         self.probes = self.probe_log(bool(sim.metrics.steps))
         self.bar = progress_bar(scene.time.sim_time) if progress else None
         self.stop = StopRequest()

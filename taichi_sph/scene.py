@@ -142,7 +142,7 @@ class PCISPH:
 
 @dataclass(frozen=True)
 class Output:
-    format: str = "npz"  # frame files: "npz" | "ply" | "vtk"
+    format: str = "npz"  # frame files: "npz" | "ply" | "vtk" (.vtp frames, frames.pvd, walls.vtp)
     probe_dt: float = 1e-3  # s of simulated time between rows of probes.csv
 
 

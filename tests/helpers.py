@@ -3,6 +3,8 @@
 import time
 from pathlib import Path
 
+import numpy as np
+
 from taichi_sph.scene import load_scene
 from taichi_sph.simulation import Simulation
 
@@ -21,3 +23,30 @@ def wait_for(path: Path, proc, timeout: float) -> None:
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < end, f"{path} never appeared"
         time.sleep(0.01)
+
+
+def read_vtp(path: Path) -> dict:
+    """A .vtp file through VTK's XML reader (the one ParaView uses): ``points`` (n, 3),
+    ``verts`` (the vertex cells' point ids), ``arrays`` (point data by name) and ``t``
+    (its TimeValue, or None)."""
+    import pytest
+
+    pytest.importorskip("vtkmodules.vtkIOXML", reason="the vtk package (the test extra) reads .vtp files")
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    assert reader.GetErrorCode() == 0, path
+    poly = reader.GetOutput()
+    point_data, field_data = poly.GetPointData(), poly.GetFieldData()
+    names = [point_data.GetArrayName(i) for i in range(point_data.GetNumberOfArrays())]
+    arrays = {name: vtk_to_numpy(point_data.GetArray(name)) for name in names}
+    time = field_data.GetArray("TimeValue")
+    return {
+        "points": vtk_to_numpy(poly.GetPoints().GetData()) if poly.GetNumberOfPoints() else np.zeros((0, 3)),
+        "verts": vtk_to_numpy(poly.GetVerts().GetConnectivityArray()),
+        "arrays": arrays,
+        "t": float(time.GetValue(0)) if time is not None else None,
+    }
