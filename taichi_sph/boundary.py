@@ -1,14 +1,18 @@
-"""Tank walls: boundary particles (Akinci et al. 2012) or the report's plane walls.
+"""Tank walls and obstacles: boundary particles (Akinci et al. 2012) or the report's
+plane walls.
 
 Both kinds share one interface: ``positions()`` gives the boundary particles to add
 to the state (none for planes), ``prepare(solver)`` runs once before the first step,
 ``extrapolate_pass`` (a ti.func) sets the wall pressure before each pressure-acceleration pass,
-and ``collide(x, v)`` is a ``ti.func`` applied after each position update (a no-op for
-boundary particles, so a scene with particle walls pays nothing for it).
+and ``collide(x, v)`` is a ``ti.func`` applied after each position update. With boundary
+particles it only keeps fluid out of the obstacles' boxes (``BoxExit``): a scene without
+obstacles compiles nothing there and pays nothing for it.
 """
 
 import numpy as np
 import taichi as ti
+
+from . import obstacles
 
 
 def _axis_points(length: float, spacing: float, layers: int) -> tuple[np.ndarray, float]:
@@ -16,6 +20,45 @@ def _axis_points(length: float, spacing: float, layers: int) -> tuple[np.ndarray
     s = length / n  # fit the wall lattice to the tank exactly
     k = np.arange(-layers, n + layers)
     return (k + 0.5) * s, s
+
+
+@ti.data_oriented
+class BoxExit:
+    """Keeps points out of boxes: a point inside box k (each coordinate strictly between
+    lo and hi) goes to the nearest of the box's faces that meet fluid (not one on a tank
+    wall), and its velocity into the box along that face's normal n is reversed keeping
+    the fraction ``restitution``: v_n -> -e v_n (e = 0 removes it). Boxes and faces are
+    compile-time constants; none compiles to nothing."""
+
+    def __init__(self, scene, grow: float, restitution: float):
+        self.dim, self.restitution = scene.dim, restitution
+        self.lo = tuple(tuple(a - grow for a in o.min) for o in scene.obstacles)  # m, per box
+        self.hi = tuple(tuple(b + grow for b in o.max) for o in scene.obstacles)
+        self.faces = []  # per box, its exposed faces: (axis, side: -1 lower / +1 upper, coordinate)
+        for k, o in enumerate(scene.obstacles):
+            exposed = obstacles.exposed_faces(o, scene.tank.size)
+            faces = [(d, -1, self.lo[k][d]) for d in range(self.dim) if exposed[d][0]]
+            self.faces.append(tuple(faces + [(d, 1, self.hi[k][d]) for d in range(self.dim) if exposed[d][1]]))
+        self.faces = tuple(self.faces)
+
+    @ti.func
+    def collide(self, x, v):
+        for k in ti.static(range(len(self.faces))):
+            inside = True
+            for d in ti.static(range(self.dim)):
+                inside = inside and self.lo[k][d] < x[d] and x[d] < self.hi[k][d]
+            if inside:
+                depth = 1e30  # m, to the nearest exposed face: side (face - x_d) > 0 inside
+                for f in ti.static(self.faces[k]):
+                    depth = ti.min(depth, f[1] * (f[2] - x[f[0]]))
+                done = False
+                for f in ti.static(self.faces[k]):
+                    if not done and f[1] * (f[2] - x[f[0]]) == depth:
+                        x[f[0]] = f[2]
+                        if f[1] * v[f[0]] < 0:  # moving inwards through this face
+                            v[f[0]] *= -self.restitution
+                        done = True
+        return x, v
 
 
 @ti.data_oriented
@@ -33,16 +76,24 @@ class ParticleWalls:
     Wall pressure p_b is extrapolated from the fluid around b with the hydrostatic
     correction (Adami, Hu & Adams 2012, eq. 27), so the fluid row on a wall carries the
     pressure of the fluid above it.
+
+    Obstacles (``obstacles.shell``) add their particles after the tank's, each on its own
+    fitted lattice with its own cell volume, and are treated like the walls from there
+    on: the same volumes, pressure extrapolation and neighbour lists. ``collide`` keeps
+    fluid out of their boxes, a backstop for a particle pushed through the layers.
     """
 
     def __init__(self, scene):
         self.scene = scene
         d = 2.0 * scene.particles.radius
         axes, spacings = zip(*(_axis_points(length, d, scene.tank.layers) for length in scene.tank.size))
-        self.volume_ratio = float(np.prod(spacings)) / d**scene.dim  # wall lattice cell / fluid's
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, scene.dim)
         inside = np.all((grid > 0) & (grid < np.asarray(scene.tank.size)), axis=1)
-        self._x = grid[~inside]
+        parts = [(grid[~inside], float(np.prod(spacings)) / d**scene.dim)]  # (points, lattice cell / fluid's)
+        parts += [obstacles.shell(o, scene) for o in scene.obstacles]
+        self._x = np.concatenate([x for x, _ in parts])
+        self.volume_ratio = np.concatenate([np.full(len(x), ratio) for x, ratio in parts])  # per particle
+        self.exit = BoxExit(scene, grow=0.0, restitution=0.0)
 
     def positions(self) -> np.ndarray:
         return self._x
@@ -54,12 +105,15 @@ class ParticleWalls:
         if self.scene.tank.volume == "akinci":
             self._akinci_volumes()
         else:
-            self._lattice_volumes(float(solver.state.m[0]) * self.volume_ratio)  # Psi_b = rho0 V_b
+            self._lattice_volumes(solver.state)
 
-    @ti.kernel
-    def _lattice_volumes(self, psi: float):
-        for b in range(self.solver.n_fluid, self.solver.state.n):
-            self.solver.state.m[b] = psi
+    def _lattice_volumes(self, s) -> None:
+        """Psi_b = rho0 V_b = m_fluid V_b / V0 (m_fluid = rho0 V0, ``particle_mass``), by
+        each wall particle's id: ``prepare`` has put the walls in space order."""
+        m = s.m.to_numpy()
+        ids = s.id.to_numpy()[s.n_fluid : s.n] - s.n_fluid
+        m[s.n_fluid : s.n] = float(m[0]) * self.volume_ratio[ids]
+        s.m.from_numpy(m)
 
     @ti.kernel
     def _akinci_volumes(self):
@@ -100,13 +154,14 @@ class ParticleWalls:
 
     @ti.func
     def collide(self, x, v):
-        return x, v
+        return self.exit.collide(x, v)
 
 
 @ti.data_oriented
 class PlaneWalls:
     """The report's walls: a particle closer than r to a face is put back at r and its
-    normal velocity reversed, keeping the fraction ``restitution``."""
+    normal velocity reversed, keeping the fraction ``restitution``. An obstacle is a box
+    of such faces: fluid is kept r away from it the same way (``BoxExit``)."""
 
     def __init__(self, scene):
         self.dim = scene.dim
@@ -114,6 +169,7 @@ class PlaneWalls:
         self.lo = (r,) * scene.dim  # m, tuples: compile-time constants
         self.hi = tuple(s - r for s in scene.tank.size)
         self.restitution = scene.tank.restitution
+        self.exit = BoxExit(scene, grow=r, restitution=scene.tank.restitution)
 
     def positions(self) -> np.ndarray:
         return np.zeros((0, self.dim))
@@ -139,7 +195,7 @@ class PlaneWalls:
                 x[d] = self.hi[d]
                 if v[d] > 0:
                     v[d] *= -self.restitution
-        return x, v
+        return self.exit.collide(x, v)
 
 
 BOUNDARIES = {"particles": ParticleWalls, "planes": PlaneWalls}

@@ -2,8 +2,9 @@
 scene before any array or Taichi field exists. No Taichi import.
 
 The counts follow the lattices of ``particles.fluid_positions`` (spacing 2r, one point
-per cell of each block; overlapping blocks are counted twice, an upper bound) and of
-``boundary.ParticleWalls`` (``layers`` rows behind every inner face); bytes per particle
+per cell of each block, less the points near obstacles; overlapping blocks are counted
+twice, an upper bound) and of ``boundary.ParticleWalls`` (``layers`` rows behind every
+inner face, and the obstacles' shells), counted by ``obstacles``' functions; bytes per particle
 follow the fields of ``ParticleState``, ``Solver``/``PCISPH`` and ``HashGrid`` (its
 neighbour lists dominate). Tests check counts and bytes against a real Simulation, so a
 new field shows up as a failing test rather than a silent underestimate.
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .grid_layout import box_cells, cell_size, list_slots, table_size
+from .obstacles import fluid_left, shell_count
 
 INT = 4  # bytes of an i32 field entry
 # Fields are multiplied by this: Taichi's runtime and allocator rounding, to_numpy copies
@@ -52,28 +54,21 @@ def _axis_count(length: float, spacing: float) -> int:
 
 
 def fluid_count(scene) -> int:
-    """Lattice points of all blocks, as ``fluid_positions`` lays them out (overlaps counted twice)."""
-    d = 2.0 * scene.particles.radius
-    total = 0
-    for b in scene.blocks:
-        n = 1
-        for lo, hi in zip(b.min, b.max):
-            lo_s = round(lo / d) * d
-            hi_s = max(round(hi / d) * d, lo_s + d)
-            n *= _axis_count(hi_s - lo_s, d)
-        total += n
-    return total
+    """Lattice points of all blocks, as ``fluid_positions`` lays them out, less those
+    obstacles remove (overlapping blocks counted twice)."""
+    return sum(fluid_left(scene, b)[1] for b in scene.blocks)
 
 
 def boundary_count(scene) -> int:
     """Particles of the closed wall box: the grid with ``layers`` extra rows each side
-    minus its inside; plane walls have none."""
+    minus its inside, plus the obstacles' shells; plane walls have none."""
     if scene.tank.boundary != "particles":
         return 0
     d = 2.0 * scene.particles.radius
     inner = [_axis_count(length, d) for length in scene.tank.size]
     layers = scene.tank.layers
-    return math.prod(n + 2 * layers for n in inner) - math.prod(inner)
+    walls = math.prod(n + 2 * layers for n in inner) - math.prod(inner)
+    return walls + sum(shell_count(o, scene) for o in scene.obstacles)
 
 
 def estimate(scene, solver: str | None = None, f64: bool = False) -> Estimate:

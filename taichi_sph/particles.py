@@ -10,35 +10,34 @@ density sum ``rho_i = sum_j m_j W_ij`` is one formula for both kinds.
 No solver data lives here: methods keep their own fields.
 """
 
-import math
-
 import numpy as np
 import taichi as ti
 
-
-def block_lattice(lo, hi, spacing: float) -> np.ndarray:
-    """Cell-centred lattice points filling the box [lo, hi] with the given spacing."""
-    axes = []
-    for a, b in zip(lo, hi):
-        n = max(1, round((b - a) / spacing))
-        axes.append(a + (np.arange(n) + 0.5) * spacing)
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(lo))
+from .obstacles import block_axes, keep_fluid
 
 
-def fluid_positions(scene) -> np.ndarray:
+def fluid_layout(scene) -> tuple[np.ndarray, list[int]]:
     """All fluid blocks on one lattice of spacing 2r anchored at the tank origin; a block
     holds the whole lattice cells that fit in it (never a particle closer than r to its
-    faces, so fluid next to a wall does not overlap the wall's particles)."""
+    faces, so fluid next to a wall does not overlap the wall's particles), less the
+    points within r of an obstacle (``obstacles.keep_fluid``: the same gap to its
+    particles). Returns the positions and, per block, the points obstacles removed."""
     d = 2.0 * scene.particles.radius
-    pts = []
+    pts, removed = [], []
     for b in scene.blocks:
-        lo = [math.ceil(v / d - 1e-6) * d for v in b.min]
-        hi = [max(math.floor(v / d + 1e-6) * d, lo_i + d) for v, lo_i in zip(b.max, lo)]
-        pts.append(block_lattice(lo, hi, d))
+        x = np.stack(np.meshgrid(*block_axes(b, d), indexing="ij"), axis=-1).reshape(-1, scene.dim)
+        keep = keep_fluid(x, scene)
+        pts.append(x[keep])
+        removed.append(int(len(x) - keep.sum()))
     x = np.concatenate(pts)
     key = np.round(x / d * 2).astype(np.int64)  # overlapping blocks share lattice points
     _, first = np.unique(key, axis=0, return_index=True)
-    return x[np.sort(first)]
+    return x[np.sort(first)], removed
+
+
+def fluid_positions(scene) -> np.ndarray:
+    """The fluid particles of ``fluid_layout``."""
+    return fluid_layout(scene)[0]
 
 
 GHOST_X = -1.0e3  # m, every coordinate of the ghost slot: far outside any tank

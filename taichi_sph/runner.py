@@ -254,8 +254,11 @@ class HeadlessRun:
 
 def print_summary(sim, scene, out: Path) -> None:
     m = sim.summary()
+    fluid = f"{sim.state.n_fluid} fluid"
+    if scene.obstacles:
+        fluid += f" ({sum(m['fluid_removed_by_obstacles'])} removed by obstacles)"
     print(
-        f"{scene.name} [{sim.solver_name}, {sim.state.n_fluid} fluid + {sim.state.n_boundary} boundary particles]: "
+        f"{scene.name} [{sim.solver_name}, {fluid} + {sim.state.n_boundary} boundary particles]: "
         f"{m['steps']} steps to t = {m['sim_time']:.4g} s in {m['wall_s']:.1f} s "
         f"({m['steps_per_s']:.0f} steps/s, {m['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s), "
         f"density error {m['density_error_avg_pct']:.3f} % mean, {m['density_error_max_pct']:.2f} % max -> {out}"

@@ -74,6 +74,19 @@ PROBE_KEYS = ("name", "kind", "position")  # every [[probe]] table sets all thre
 
 
 @dataclass(frozen=True)
+class Obstacle:
+    """A solid box in the tank (``obstacles.py``): with particle walls, boundary particles
+    like the walls', ``tank.layers`` rows deep inside each face off the tank's walls;
+    with plane walls, a box the fluid is kept r away from, as from the walls."""
+
+    min: tuple[float, ...] = ()  # m, lower corner, inside the tank
+    max: tuple[float, ...] = ()  # m, upper corner; each extent >= tank.layers * 2r
+
+
+OBSTACLE_KEYS = ("min", "max")  # every [[obstacle]] table sets both
+
+
+@dataclass(frozen=True)
 class Particles:
     radius: float = 0.005  # m; lattice spacing 2r, particle volume V0 = (2r)^dim
     support_factor: float = 4.0  # support radius = support_factor * radius
@@ -161,6 +174,7 @@ class Scene:
     pcisph: PCISPH = field(default_factory=PCISPH)
     output: Output = field(default_factory=Output)
     probes: tuple[Probe, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
 
     @property
     def gravity(self) -> tuple[float, ...]:
@@ -295,17 +309,21 @@ def _build(cls, table: dict, section: str, source: str, dim: int, where=None):
     return cls(**values)
 
 
-def _probes(value, source: str, dim: int, where) -> tuple[Probe, ...]:
-    """The ``[[probe]]`` tables; each names all of PROBE_KEYS."""
+ARRAYS = {"probe": (Probe, PROBE_KEYS), "obstacle": (Obstacle, OBSTACLE_KEYS)}  # [[name]]: class, keys each sets
+
+
+def _tables(name: str, value, source: str, dim: int, where) -> tuple:
+    """The ``[[probe]]`` or ``[[obstacle]]`` tables; each sets all of its ARRAYS keys."""
+    cls, keys = ARRAYS[name]
     if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
-        raise SceneError(f"{source}: probe: use one or more [[probe]] tables")
+        raise SceneError(f"{source}: {name}: use one or more [[{name}]] tables")
     for k, table in enumerate(value):
-        missing = [key for key in PROBE_KEYS if key not in table]
+        missing = [key for key in keys if key not in table]
         if missing:
             raise SceneError(
-                f"{where(f'probe[{k}]')}: missing {', '.join(missing)} (a probe sets {', '.join(PROBE_KEYS)})"
+                f"{where(f'{name}[{k}]')}: missing {', '.join(missing)} (each [[{name}]] sets {', '.join(keys)})"
             )
-    return tuple(_build(Probe, t, f"probe[{k}]", source, dim, where) for k, t in enumerate(value))
+    return tuple(_build(cls, t, f"{name}[{k}]", source, dim, where) for k, t in enumerate(value))
 
 
 def _check_probes(scene: Scene, at) -> None:
@@ -394,6 +412,10 @@ def validate(scene: Scene, source: str, origins: dict | None = None) -> Scene:
                     f"[0, {scene.tank.size[i]}]"
                 )
     _check_probes(scene, at)
+    if scene.obstacles:
+        from .obstacles import check_obstacles  # (obstacles.py imports SceneError from here)
+
+        check_obstacles(scene, at)
     return scene
 
 
@@ -439,14 +461,14 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
             if not isinstance(value, list) or not value:
                 raise SceneError(f"{source}: block: use one or more [[block]] tables")
             values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim, where) for k, b in enumerate(value))
-        elif key == "probe":
-            values["probes"] = _probes(value, source, dim, where)
+        elif key in ARRAYS:
+            values[f"{key}s"] = _tables(key, value, source, dim, where)
         elif key in TOP_LEVEL:
             values[key] = _coerce(where(key), value, Scene.__annotations__[key], dim)
             if (choices := CHOICES.get(("", key))) and values[key] not in choices:
                 raise SceneError(f"{where(key)}: {value!r} is not one of {', '.join(choices)}")
         else:
-            known = ", ".join([*TOP_LEVEL, "block", "probe", *SECTIONS])
+            known = ", ".join([*TOP_LEVEL, "block", *ARRAYS, *SECTIONS])
             raise SceneError(f"{source}: {key}: unknown key (known: {known})")
     for key, cls in SECTIONS.items():  # defaults for sections with vectors must match dim
         values.setdefault(key, cls())
@@ -475,6 +497,8 @@ def scene_to_data(scene: Scene) -> dict:
     data["block"] = [table(b) for b in scene.blocks]
     if scene.probes:
         data["probe"] = [table(p) for p in scene.probes]
+    if scene.obstacles:  # (a scene without keeps the data, and run identity, it had before them)
+        data["obstacle"] = [table(o) for o in scene.obstacles]
     elif scene.output.probe_dt == Output.probe_dt:  # a scene without probes keeps the data it had before them
         del data["output"]["probe_dt"]
     return data

@@ -13,7 +13,7 @@ from taichi.lang.field import Field
 from taichi.lang.matrix import MatrixField
 
 from .boundary import make_boundary
-from .particles import ParticleState, fluid_positions
+from .particles import ParticleState, fluid_layout
 from .scene import scene_to_data
 from .smoothing import lattice_sums, make_kernel
 from .solvers import PCISPH, SOLVERS, Diverged, Health, StepStats
@@ -56,7 +56,7 @@ class Simulation:
         self.solver_name = solver or scene.solver
         self.health = health = health or Health()
         boundary = make_boundary(scene)
-        x_fluid, x_wall = fluid_positions(scene), boundary.positions()
+        (x_fluid, self.removed_by_obstacles), x_wall = fluid_layout(scene), boundary.positions()
         state = ParticleState(scene.dim, len(x_fluid), len(x_wall))
         mass = particle_mass(scene)
         state.load(
@@ -252,6 +252,8 @@ class Simulation:
             out["pcisph_retries"] = m.retries
             out["pcisph_tolerance_pct"] = self.scene.pcisph.tolerance
             out["pcisph_error_measure"] = self.scene.pcisph.error_measure
+        if self.scene.obstacles:  # lattice points of each block left out for lying within r of an obstacle
+            out["fluid_removed_by_obstacles"] = self.removed_by_obstacles
         if self.scene.name.startswith("dam_break"):
             out["front"] = m.front
         return out

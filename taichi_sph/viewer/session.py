@@ -201,8 +201,9 @@ def scene_from_parameters(params: dict, name: str):
     data = clean(params)
     scene_name = data.pop("name", name)
     data["block"] = data.pop("blocks")
-    if "probes" in data:  # (the field's name; a scene file writes [[probe]])
-        data["probe"] = data.pop("probes")
+    for table in ("probe", "obstacle"):  # (the fields' names; a scene file writes [[probe]], [[obstacle]])
+        if f"{table}s" in data:
+            data[table] = data.pop(f"{table}s")
     return parse_scene(data, scene_name, f"{name}/summary.json")
 
 
