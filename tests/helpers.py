@@ -14,6 +14,25 @@ def run_scene(name: str, solver: str, until: float, on_step=None, **overrides):
     return sim
 
 
+def settled_probes(scene, solver: str, window: tuple[float, float], every: int = 20):
+    """Run ``scene`` to window[1] sampling its probes every ``every`` steps from window[0]:
+    (simulation, its ProbeSet, the mean reading per probe in the scene's probe order)."""
+    import numpy as np
+
+    from taichi_sph.probes import ProbeSet
+
+    sim = Simulation(scene, solver=solver)
+    probes = ProbeSet(scene.probes, sim.solver, sim.state)
+    rows = []
+
+    def sample(s):
+        if s.t >= window[0] and s.metrics.steps % every == 0:
+            rows.append(probes.sample())
+
+    sim.run(window[1], on_step=sample)
+    return sim, probes, np.mean(rows, axis=0)
+
+
 def wait_for(path: Path, proc, timeout: float) -> None:
     """Wait until ``path`` exists while the process ``proc`` is still running."""
     end = time.monotonic() + timeout

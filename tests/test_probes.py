@@ -19,6 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from helpers import settled_probes
 
 from taichi_sph import cli, memory
 from taichi_sph.runner import PROBES_FILE, HeadlessRun
@@ -45,20 +46,7 @@ def _still_water_with_probes():
 @pytest.fixture(scope="module", params=["wcsph", "pcisph"])
 def still(request, taichi_cpu):
     """(simulation, its ProbeSet, readings averaged over SETTLED, in the scene's probe order)."""
-    from taichi_sph.probes import ProbeSet
-    from taichi_sph.simulation import Simulation
-
-    scene = _still_water_with_probes()
-    sim = Simulation(scene, solver=request.param)
-    probes = ProbeSet(scene.probes, sim.solver, sim.state)
-    rows = []
-
-    def sample(s):
-        if s.t >= SETTLED[0] and s.metrics.steps % 20 == 0:
-            rows.append(probes.sample())
-
-    sim.run(SETTLED[1], on_step=sample)
-    return sim, probes, np.mean(rows, axis=0)
+    return settled_probes(_still_water_with_probes(), request.param, SETTLED)
 
 
 def _kind(sim, prefix: str) -> np.ndarray:
