@@ -114,7 +114,7 @@ def _open(path: Path, with_fields: bool = False) -> tuple[dict, dict]:
         raise CheckpointError(f"{path}: unreadable checkpoint ({type(exc).__name__}: {exc})") from None
     fmt = meta.get("format") if isinstance(meta, dict) else None
     if type(fmt) is not int or not 1 <= fmt <= FORMAT:
-        raise CheckpointError(f"{path}: checkpoint format {fmt!r}, this version reads 1 to {FORMAT}")
+        raise CheckpointError(f"{path}: checkpoint format {fmt!r}; formats 1 to {FORMAT} can be read")
     if not isinstance(meta.get("scene"), dict) or not isinstance(meta["scene"].get("pcisph", {}), dict):
         raise CheckpointError(f"{path}: unreadable checkpoint (no scene table)")
     if with_fields and meta["format"] < 4:

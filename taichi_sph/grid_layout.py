@@ -7,8 +7,8 @@ import math
 SCAN_BLOCK = 1024  # the table's size is a multiple of this (blocks of the prefix sum)
 DOMAIN_MARGIN = 4  # cells of the hashing box beyond the domain on each side
 # linear hash: cells along x are support / X_SPLIT wide. Candidates per neighbour in a
-# 3D list fill: 3.95 at 2, 3.47 at 4 (fill 4 % faster); cells also split across x cut
-# the candidates further but cost more in per-row work than they save (measured).
+# 3D list fill: 3.95 at 2, 3.47 at 4 (timing in docs/performance.md); cells also split
+# across x cut the candidates further but cost more in per-row work than they save.
 X_SPLIT = 4
 TABLE_PER_PARTICLE = 8  # most slots per particle spent to give every cell of the box its own
 # Slots of a neighbour list per lattice neighbour. Fluid stays near its rest spacing: the

@@ -143,17 +143,17 @@ class PCISPH:
     max_shift: float = 1.0
     clamp_pressure: bool = True  # negative pressure set to 0 (free surface)
     # fraction of the last step's pressure a step starts from (not in the paper, which
-    # starts from 0): 0.5 is IISPH's initial guess (Ihmsen et al. 2014); see the README
+    # starts from 0): 0.5 is IISPH's initial guess (Ihmsen et al. 2014); see docs/methods.md
     warm_start: float = 0.0
     # true: the loop ends on the error of the positions the step advances to; false: as
     # Algorithm 1, one more pressure force after the last measured error (unchecked; it
-    # once blew up the 2D dam break at the corner impact, t = 0.53 s; see the README)
+    # once blew up the 2D dam break at the corner impact, t = 0.53 s; see docs/methods.md)
     final_check: bool = True
     # PCISPH's step is also capped at acoustic_cfl h / c0, c0 the scene's reference speed
     # of sound (``wcsph.speed_of_sound``: 10 sqrt(2 g H) by default), so the cap shrinks
     # with the particle size. The loop restarts from p = 0 each step and stops at the
     # tolerance, which leaves the pressure short once dt / h grows: still water within
-    # 2 % up to 2.2, -4.5 % at 2.35, -12 % at 3.1 (see the README). 0 = off (dt_max only)
+    # 2 % up to 2.2, -4.5 % at 2.35, -12 % at 3.1 (see docs/methods.md). 0 = off (dt_max only)
     acoustic_cfl: float = 2.0
 
 

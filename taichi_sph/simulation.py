@@ -179,7 +179,7 @@ class Simulation:
         fields, _ = _walk(self)
         missing = sorted(set(fields) ^ set(d["fields"]))
         if missing:
-            raise ValueError(f"fields differ from this version: {', '.join(missing[:5])}")
+            raise ValueError(f"fields differ from the ones this simulation has: {', '.join(missing[:5])}")
         for name, f in fields.items():
             a = d["fields"][name]
             if tuple(a.shape) != _numpy_shape(f):

@@ -1,4 +1,5 @@
-"""``python -m taichi_sph bench``: the validation bench, and with ``--perf`` the throughput cases.
+"""python -m taichi_sph bench: the validation bench, and with --perf the throughput cases
+(metrics and current numbers: docs/validation.md, docs/performance.md).
 
 One process, one Taichi runtime, six groups of runs:
 
@@ -18,7 +19,7 @@ One process, one Taichi runtime, six groups of runs:
 
 Writes ``bench.csv`` and ``bench.json`` after every run (an interrupted bench keeps what
 it measured) and the charts of :mod:`taichi_sph.bench.plots` at the end. The schema is
-documented in the README ("Validation and benchmarks"); :data:`COLUMNS` is its row.
+documented in docs/validation.md ("bench.csv and bench.json"); :data:`COLUMNS` is its row.
 This module is the command line, the table and the machine record; the runs live in
 :mod:`taichi_sph.bench.runs`.
 """
