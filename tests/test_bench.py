@@ -1,4 +1,4 @@
-"""The bench end to end on a tiny plan (300 particles, T = 0.5): rows, the stability walk,
+"""The bench end to end on a tiny plan (300 particles, T = 0.5; the Buchner case at 450): rows, the stability walk,
 the stiffness sweep, bench.csv / bench.json and the charts; bad flags exit with code 2."""
 
 import csv
@@ -10,7 +10,7 @@ import pytest
 from taichi_sph.bench import command as bench
 from taichi_sph.bench import plots as bench_plots
 
-TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, pressure_radii=(0.03,), T_end=0.5)
+TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, pressure_radii=(0.02,), T_end=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -28,12 +28,17 @@ def test_rows_have_every_column_and_a_status(tiny_bench):
     for r in rows:
         assert set(bench.COLUMNS) - {"front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct",
                                       "front_rms_b_pct", "front_rms_b_shifted_pct", "hydro_slope_error_pct",
-                                      "hydro_bottom_error_pct"} <= set(r)  # fmt: skip
+                                      "hydro_bottom_error_pct", *PROBE_COLUMNS} <= set(r)  # fmt: skip
+        if r["group"] == "pressure":
+            assert set(PROBE_COLUMNS) <= set(r)
         assert r["status"] in ("ok", "diverged") and r["particles"] > 0 and r["wall_s"] > 0
         assert (r["status"] == "ok") == (r["reason"] == "")
     with open(out / "bench.csv") as f:
         table = list(csv.DictReader(f))
     assert list(table[0]) == list(bench.COLUMNS) and len(table) == len(rows)
+
+
+PROBE_COLUMNS = ("probe", "impact_T", "level_P", "noise_P", "second_peak_T")
 
 
 def test_json_schema_machine_and_summary(tiny_bench):
@@ -59,7 +64,7 @@ def test_dam_rows_carry_the_front_and_still_rows_the_profile(tiny_bench):
             assert len(r["front_TZ"]) >= 2 and r["front_TZ"][0][0] == 0.0
             if r["status"] == "ok":
                 assert r["front_rms_pct"] is not None and r["front_rms_shifted_pct"] is not None
-        elif r["status"] == "ok":
+        elif r["scene"] == "still_water_2d" and r["status"] == "ok":
             assert r["hydro"]["profile"]["y"] and r["hydro_slope_error_pct"] is not None
 
 
@@ -67,7 +72,13 @@ def test_charts_are_drawn_from_the_json(tiny_bench, tmp_path):
     out, _ = tiny_bench
     data = json.loads((out / "bench.json").read_text())
     charts = bench_plots.plot_all(data, tmp_path)
-    assert sorted(p.name for p in charts) == ["front.png", "hydrostatic.png", "speed_accuracy.png", "stability.png"]
+    assert sorted(p.name for p in charts) == [
+        "front.png",
+        "hydrostatic.png",
+        "pressure.png",
+        "speed_accuracy.png",
+        "stability.png",
+    ]
     assert all(p.stat().st_size > 10_000 for p in charts)
 
 
@@ -83,9 +94,9 @@ def test_bad_flags_exit_2(argv, capsys):
 
 
 def test_pressure_rows_measure_the_wall_probe(tiny_bench):
-    """The Buchner case at 200 particles: a row per solver with the probe's series and the
+    """The Buchner case at 450 particles: a row per solver with the probe's series and the
     four measures; the flow reaches the far wall (impact) near the experiment's T = 2.6."""
-    out, results = tiny_bench
+    _, results = tiny_bench
     rows = [r for r in results["rows"] if r["group"] == "pressure"]
     assert {r["solver"] for r in rows} == {"wcsph", "pcisph"}
     for r in rows:
@@ -96,4 +107,3 @@ def test_pressure_rows_measure_the_wall_probe(tiny_bench):
         assert 5.2 <= r["second_peak_T"] <= 6.5
     ref = results["reference"]["pressure"]["dam_break_buchner"]["probes"]["P1"]
     assert ref["impact_T"] == pytest.approx(2.59, abs=0.05) and ref["level_P"] == pytest.approx(0.54, abs=0.02)
-    assert (out / "pressure.png").is_file()
