@@ -61,6 +61,22 @@ class BoxExit:
         return x, v
 
 
+@ti.func
+def clamp_into(x, v, lo: ti.template(), hi: ti.template(), restitution: ti.template()):
+    """x put back into the box [lo, hi] (tuples: compile-time constants); the velocity
+    through a face it crossed reversed keeping the fraction ``restitution``."""
+    for d in ti.static(range(x.n)):
+        if x[d] < lo[d]:
+            x[d] = lo[d]
+            if v[d] < 0:
+                v[d] *= -restitution
+        elif x[d] > hi[d]:
+            x[d] = hi[d]
+            if v[d] > 0:
+                v[d] *= -restitution
+    return x, v
+
+
 @ti.data_oriented
 class ParticleWalls:
     """A closed box of boundary particles on the fluid's lattice, ``layers`` deep behind
@@ -94,6 +110,8 @@ class ParticleWalls:
         self._x = np.concatenate([x for x, _ in parts])
         self.volume_ratio = np.concatenate([np.full(len(x), ratio) for x, ratio in parts])  # per particle
         self.exit = BoxExit(scene, grow=0.0, restitution=0.0)
+        self.lo = (0.0,) * scene.dim  # m, the inner faces (compile-time constants)
+        self.hi = tuple(float(s) for s in scene.tank.size)
 
     def positions(self) -> np.ndarray:
         return self._x
@@ -154,6 +172,10 @@ class ParticleWalls:
 
     @ti.func
     def collide(self, x, v):
+        """A last resort, not the wall: a fluid particle that has crossed an inner face
+        (a jet driven through the wall layers at an impact) is put back on the face, its
+        outward velocity removed. Particles the wall holds, at r and more, are untouched."""
+        x, v = clamp_into(x, v, self.lo, self.hi, 0.0)
         return self.exit.collide(x, v)
 
 
@@ -186,15 +208,7 @@ class PlaneWalls:
 
     @ti.func
     def collide(self, x, v):
-        for d in ti.static(range(self.dim)):
-            if x[d] < self.lo[d]:
-                x[d] = self.lo[d]
-                if v[d] < 0:
-                    v[d] *= -self.restitution
-            elif x[d] > self.hi[d]:
-                x[d] = self.hi[d]
-                if v[d] > 0:
-                    v[d] *= -self.restitution
+        x, v = clamp_into(x, v, self.lo, self.hi, self.restitution)
         return self.exit.collide(x, v)
 
 

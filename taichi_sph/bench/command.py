@@ -65,9 +65,11 @@ def accuracy_text(row: dict) -> str | None:
     if row.get("front_rms_pct") is not None:
         return f"Z rms {row['front_rms_pct']:.1f}% / {row['front_rms_shifted_pct']:.1f}% dT"
     if row.get("probe"):
-        if row.get("impact_T") is None:
-            return f"{row['probe']}: -"
-        return f"{row['probe']} T0 {row['impact_T']:.2f} P {row['level_P']:.2f} ~{row['noise_P']:.2f}"
+
+        def cell(key):
+            return "-" if row.get(key) is None else f"{row[key]:.2f}"
+
+        return f"{row['probe']} T0 {cell('impact_T')} P {cell('level_P')} ~{cell('noise_P')}"
     if row.get("hydro_slope_error_pct") is not None:
         return f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%"
     return None

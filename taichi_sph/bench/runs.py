@@ -101,7 +101,7 @@ class Plan:
 PLANS = {
     "quick": Plan("quick", (0.01, 0.005), (0.01,), 2.0, (0.01, 0.005), 8, 0, 0.01, 6, (0.012, 0.006), (0.025,)),
     "full": Plan(
-        "full", (0.01, 0.005, 0.0025), (0.01, 0.005), 2.0, (0.01, 0.005), 10, 2, 0.005, 8, (0.006, 0.004), (0.02, 0.015)
+        "full", (0.01, 0.005, 0.0025), (0.01, 0.005), 2.0, (0.01, 0.005), 10, 2, 0.005, 8, (0.006, 0.004, 0.003), (0.02, 0.015)
     ),
 }
 
@@ -240,7 +240,8 @@ def probe_rows(row: dict, sim) -> list[dict]:
         out["probe_TP"] = np.column_stack([t * math.sqrt(g / H), p / (rho0 * g * H)]).round(5).tolist()
         if row["status"] == "ok" and len(t) > 2:
             m = pressure_metrics(t, p, rho0, g, H, case.level_window, case.peak_window)
-            out |= {"impact_T": m.impact_T, "level_P": m.level, "noise_P": m.noise, "second_peak_T": m.second_peak_T}
+            values = {"impact_T": m.impact_T, "level_P": m.level, "noise_P": m.noise, "second_peak_T": m.second_peak_T}
+            out |= {k: (v if math.isfinite(v) else None) for k, v in values.items()}  # nan: not in the run
         rows.append(out)
     return rows
 
