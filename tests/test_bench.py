@@ -1,4 +1,4 @@
-"""The bench end to end on a tiny plan (300 particles, T = 0.5; the Buchner case at 450): rows, the stability walk,
+"""The bench end to end on a tiny plan (300 particles, T = 0.5; the Buchner case at 200): rows, the stability walk,
 the stiffness sweep, bench.csv / bench.json and the charts; bad flags exit with code 2."""
 
 import csv
@@ -10,7 +10,7 @@ import pytest
 from taichi_sph.bench import command as bench
 from taichi_sph.bench import plots as bench_plots
 
-TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, pressure_radii=(0.02,), T_end=0.5)
+TINY = bench.Plan("tiny", (0.02,), (0.02,), 0.1, (0.02,), 1, 1, 0.02, 1, pressure_radii=(0.03,), T_end=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +94,7 @@ def test_bad_flags_exit_2(argv, capsys):
 
 
 def test_pressure_rows_measure_the_wall_probe(tiny_bench):
-    """The Buchner case at 450 particles: a row per solver with the probe's series and the
+    """The Buchner case at 200 particles: a row per solver with the probe's series and the
     four measures; the flow reaches the far wall (impact) near the experiment's T = 2.6."""
     _, results = tiny_bench
     rows = [r for r in results["rows"] if r["group"] == "pressure"]
