@@ -260,7 +260,9 @@ def plot_pressure(plt, results, group: str):
             ax.plot(TP[:, 0], TP[:, 1], ls, lw=0.7, color=COLORS[r["solver"]], label=_label(r) + extra)
         top = max(2.0, 1.3 * float(np.max(data[:, 1])))
         T_end = max(np.asarray(r["probe_TP"])[-1, 0] for r in rows)
-        ax.set(xlabel="T = t sqrt(g/H)", ylabel=f"P = p / (rho0 g H) at {probe}", ylim=(-0.1, top), xlim=(0, T_end + 0.5))
+        ax.set(
+            xlabel="T = t sqrt(g/H)", ylabel=f"P = p / (rho0 g H) at {probe}", ylim=(-0.1, top), xlim=(0, T_end + 0.5)
+        )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{scene}: wall pressure (level and noise over the shaded window)", fontsize=10)
