@@ -136,7 +136,9 @@ def gpu_name() -> str | None:
 # --- command line -----------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="taichi_sph bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="the coarse sweep, about 8 minutes on a 2-core CPU (default: the full one)")
+    p.add_argument(
+        "--quick", action="store_true", help="the coarse sweep, about 8 minutes on a 2-core CPU (default: the full one)"
+    )
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/bench-<timestamp>)")
     p.add_argument("--force", action="store_true", help="write into an existing non-empty --out folder")
     p.add_argument("--arch", default="auto", help="Taichi backend: auto|cpu|gpu|cuda|vulkan (auto: cuda if present)")
