@@ -55,3 +55,22 @@ def test_an_unknown_density_is_a_scene_error():
         load_scene("still_water_2d", {"wcsph.density": "guess"})
     with pytest.raises(SceneError, match="density_diffusion"):
         load_scene("still_water_2d", {"wcsph.density_diffusion": -0.1})
+
+
+def test_a_restored_state_goes_on_bit_for_bit(taichi_cpu):
+    """The integrated density and the dt of its last update are state: a simulation
+    restored from a snapshot at 0.05 s reaches 0.1 s with the same x, v, rho and p."""
+    from taichi_sph.simulation import Simulation
+
+    overrides = {"wcsph.density": "continuity", "physics.gravity_ramp": 0.0, "particles.radius": 0.02}
+    scene = load_scene("dam_break_2d", overrides)
+    first = Simulation(scene, solver="wcsph")
+    first.run(0.05)
+    snapshot = first.state_dict()
+    first.run(0.1)
+    second = Simulation(scene, solver="wcsph")
+    second.load_state_dict(snapshot)
+    second.run(0.1)
+    for name in ("x", "v", "rho", "p"):
+        assert np.array_equal(first.state.fluid(name), second.state.fluid(name)), name
+    assert first.t == second.t
