@@ -45,14 +45,14 @@ def artificial_viscosity_term(alpha, c, m_j, rho_i, rho_j, v_ij, r_ij, h_s, grad
 
 @ti.func
 def continuity_term(m_j, v_ij, grad_w):
-    """d rho_i / dt = sum_j m_j v_ij . grad W_ij  (K19 eq. 19, the continuity equation)."""
+    """d rho_i / dt = sum_j m_j v_ij . grad W_ij: the continuity equation (Monaghan 1992)."""
     return m_j * v_ij.dot(grad_w)
 
 
 @ti.func
 def density_diffusion_term(delta_h_c, vol_j, rho_ij, rho_hydro_ji, r_ij, h_s, grad_w):
     """d rho_i / dt += delta h c0 sum_j psi_ij . grad W_ij V_j, psi_ij = 2 (rho_ji - rho_ji^H) r_ji / |r_ij|^2
-    (delta-SPH: Molteni & Colagrossi 2009, eq. 10; Antuono et al. 2010), with rho_ji =
+    (delta-SPH: Molteni & Colagrossi 2009; Antuono et al. 2010), with rho_ji =
     rho_j - rho_i (here -rho_ij) and rho_ji^H its hydrostatic part (Fourtakas et al. 2019),
     so that still water diffuses nothing."""
     psi = -2.0 * (-rho_ij - rho_hydro_ji) / (r_ij.norm_sqr() + 0.01 * h_s * h_s)

@@ -7,9 +7,9 @@ option ``eos = "linear"``.
 
 Density: the kernel sum of the paper (``density = "summation"``), or the continuity
 equation integrated in time with delta-SPH density diffusion (``"continuity"``; see
-``Solver._continuity_pair``), which keeps the pressure free of particle noise. With the
-continuity equation the fluid starts at the hydrostatic density of its column
-(``hydrostatic_density``), so still water starts at rest.
+``Solver.continuity_pass``), which lowers the noise of the pressure on walls (measured in
+docs/methods.md). With the continuity equation the fluid starts at the hydrostatic
+density of its column (``hydrostatic_density``), so still water starts at rest.
 """
 
 import numpy as np
