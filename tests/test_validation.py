@@ -184,7 +184,7 @@ def test_pressure_metrics_of_a_synthetic_probe():
 
 def test_the_package_ships_the_wall_pressure_references():
     from taichi_sph.bench import validation
-    from taichi_sph.bench.runs import PRESSURE_CASES
+    from taichi_sph.bench.pressure import PRESSURE_CASES
 
     data = Path(validation.__file__).resolve().parents[1] / "data"
     for case in PRESSURE_CASES.values():

@@ -21,7 +21,7 @@ Writes ``bench.csv`` and ``bench.json`` after every run (an interrupted bench ke
 it measured) and the charts of :mod:`taichi_sph.bench.plots` at the end. The schema is
 documented in docs/validation.md ("bench.csv and bench.json"); :data:`COLUMNS` is its row.
 This module is the command line, the table and the machine record; the runs live in
-:mod:`taichi_sph.bench.runs`.
+:mod:`taichi_sph.bench.runs` (the wall-pressure cases: :mod:`taichi_sph.bench.pressure`).
 """
 
 from __future__ import annotations

@@ -16,10 +16,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from ..io import atomic_write, write_json
 from ..scene import load_scene
+from .pressure import BUCHNER, OBSTACLE, PRESSURE_CASES, experiment_metrics, probe_recorder, probe_rows
 from .validation import (
     GATE_SHIFT_T,
     binned_profile,
@@ -29,35 +28,11 @@ from .validation import (
     hydrostatic_fit,
     largest_stable,
     load_reference,
-    pressure_metrics,
     refine_stable,
 )
 
 DAM, STILL = "dam_break_2d", "still_water_2d"
-BUCHNER, OBSTACLE = "dam_break_buchner", "dam_break_obstacle"
 
-
-@dataclass(frozen=True)
-class PressureCase:
-    """A wall-pressure experiment: its probes' reference files, the windows of T = t sqrt(g/H)."""
-
-    references: dict  # probe name -> reference CSV of (T, P = p / (rho0 g H))
-    experiment: str
-    level_window: tuple[float, float]
-    peak_window: tuple[float, float] | None  # where the second peak is looked for
-    T_end: float
-
-
-PRESSURE_CASES = {
-    BUCHNER: PressureCase({"P1": "buchner_2002_pressure_p1.csv"}, "Buchner (2002)", (3.2, 5.2), (5.2, 6.5), 6.9),
-    OBSTACLE: PressureCase(
-        {"P1": "kleefsman_2005_pressure_p1.csv", "P3": "kleefsman_2005_pressure_p3.csv"},
-        "Kleefsman et al. (2005)",
-        (3.0, 5.0),
-        None,
-        5.0,
-    ),
-}
 
 SCHEMA = "taichi_sph.bench/1"
 SOLVERS = ("wcsph", "pcisph")
@@ -190,28 +165,6 @@ def make_row(case: Case, row_id: int, sim, status: str, reason: str, first: dict
     }
 
 
-def probe_recorder(sim):
-    """A per-step callback that appends (t, values...) to ``sim.probe_series`` at t = 0 and
-    at the first step past each multiple of ``output.probe_dt`` (as probes.csv)."""
-    sim.probe_series = []
-    if not sim.scene.probes:
-        return lambda s: None
-    from ..probes import ProbeSet
-
-    probes = ProbeSet(sim.scene.probes, sim.solver, sim.state)
-    probe_dt = sim.scene.output.probe_dt
-    last = [-1]
-
-    def record(s):
-        slot = math.floor((s.t + 1e-12) / probe_dt)
-        if slot > last[0]:
-            s.probe_series.append([s.t, *probes.sample().tolist()])
-            last[0] = slot
-
-    record(sim)
-    return record
-
-
 # --- measurements on a finished run ----------------------------------------------------
 def dam_geometry(scene) -> tuple[float, float]:
     """(a, g): column width in m and |g| in m/s^2."""
@@ -234,45 +187,6 @@ def add_front(row: dict, sim, references: dict) -> None:
             row[f"front_rms{key}{suffix}_pct"] = 100.0 * err.rms
             if not key:
                 row[f"front_max{suffix}_pct"] = 100.0 * err.max
-
-
-def probe_rows(row: dict, sim) -> list[dict]:
-    """One row per probe of a wall-pressure case: P = p / (rho0 g H) against T = t sqrt(g / H)
-    (json: ``probe_TP``), impact, level, noise and second peak (``pressure_metrics``)."""
-    scene, case = sim.scene, PRESSURE_CASES[sim.scene.name]
-    H, rho0 = scene.fluid_height, scene.physics.rest_density
-    g = math.sqrt(sum(c * c for c in scene.gravity))
-    series = np.asarray(sim.probe_series, float).reshape(-1, len(scene.probes) + 1)
-    rows = []
-    for k, probe in enumerate(scene.probes):
-        out = {**row, "probe": probe.name}
-        t, p = series[:, 0], series[:, k + 1]
-        out["probe_TP"] = np.column_stack([t * math.sqrt(g / H), p / (rho0 * g * H)]).round(5).tolist()
-        if row["status"] == "ok" and len(t) > 2:
-            m = pressure_metrics(t, p, rho0, g, H, case.level_window, case.peak_window)
-            values = {"impact_T": m.impact_T, "level_P": m.level, "noise_P": m.noise, "second_peak_T": m.second_peak_T}
-            out |= {k: (v if math.isfinite(v) else None) for k, v in values.items()}  # nan: not in the run
-        rows.append(out)
-    return rows
-
-
-def experiment_metrics(scene_name: str) -> dict:
-    """The experiments' own impact, level and second peak, from their scatter: impact the
-    first T with P > 0.3, level the mean P in the window, peak the T of the largest P."""
-    case = PRESSURE_CASES[scene_name]
-    out = {}
-    for probe, name in case.references.items():
-        ref = load_reference(find_reference(name))
-        ref = ref[np.argsort(ref[:, 0])]
-        hit = ref[ref[:, 1] > 0.3]
-        level = ref[(ref[:, 0] >= case.level_window[0]) & (ref[:, 0] <= case.level_window[1]), 1]
-        entry = {"file": name, "impact_T": float(hit[0, 0]) if len(hit) else None}
-        entry["level_P"] = float(level.mean()) if len(level) else None
-        if case.peak_window:
-            win = ref[(ref[:, 0] >= case.peak_window[0]) & (ref[:, 0] <= case.peak_window[1])]
-            entry["second_peak_T"] = float(win[np.argmax(win[:, 1]), 0]) if len(win) else None
-        out[probe] = entry
-    return out
 
 
 def add_hydrostatics(row: dict, sim) -> None:
