@@ -1,9 +1,11 @@
 """Small helpers for tests: run a scene to a time and keep what the assertions need."""
 
+import os
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from taichi_sph.scene import load_scene
 from taichi_sph.simulation import Simulation
@@ -69,3 +71,12 @@ def read_vtp(path: Path) -> dict:
         "arrays": arrays,
         "t": float(time.GetValue(0)) if time is not None else None,
     }
+
+
+def skip_without_vulkan(why: str) -> None:
+    """Skip a test that needs Vulkan where the machine has none; where Vulkan is meant to
+    be there (``TAICHI_SPH_REQUIRE_VULKAN=1``, set by .ci/run once it has installed Mesa's
+    drivers), its absence fails the test instead of hiding it."""
+    if os.environ.get("TAICHI_SPH_REQUIRE_VULKAN") == "1":
+        pytest.fail(f"Vulkan is required here (TAICHI_SPH_REQUIRE_VULKAN=1) but missing: {why}")
+    pytest.skip(f"no Vulkan here (apt-get install mesa-vulkan-drivers libvulkan1): {why}")

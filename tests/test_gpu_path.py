@@ -2,7 +2,7 @@
 the 2D dam break at 1,250 particles for both solvers gives the CPU's surge front within
 1 % and a density error like the CPU's, and two runs from one start give identical
 frames (the parallel sort orders each cell, sums that steer the run are ordered).
-Skipped only where Taichi cannot start Vulkan."""
+Skipped only where Taichi cannot start Vulkan (failed instead under .ci/run, which installs it)."""
 
 import json
 import os
@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import skip_without_vulkan
 from vulkan_run import FRAME_DT, RADIUS
 
 from taichi_sph.scene import load_scene
@@ -32,7 +33,7 @@ def vulkan_runs(solver: str) -> dict:
         timeout=900,
     )
     if done.returncode == 2 and "backend not available" in done.stderr:
-        pytest.skip(f"no Vulkan here: {done.stderr.strip().splitlines()[-1]}")
+        skip_without_vulkan(done.stderr.strip().splitlines()[-1])
     assert done.returncode == 0, done.stderr[-2000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
 

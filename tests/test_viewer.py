@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import taichi as ti
+from helpers import skip_without_vulkan
 
 from taichi_sph.args import parse_size
 from taichi_sph.cli import COLOR_QUANTITIES
@@ -31,7 +32,7 @@ def run_cli(*args, **env_extra) -> subprocess.CompletedProcess:
 
 def require_image(proc: subprocess.CompletedProcess, path: Path) -> np.ndarray:
     if proc.returncode == 2 and VULKAN_MISSING in proc.stderr:
-        pytest.skip(f"no Vulkan for GGUI here (apt-get install mesa-vulkan-drivers libvulkan1): {proc.stderr.strip()}")
+        skip_without_vulkan(proc.stderr.strip())
     assert proc.returncode == 0, proc.stdout + proc.stderr
     import matplotlib.image
 
