@@ -47,6 +47,11 @@ KIND_CODES = {"pressure": 0, "height": 1}
 EMPTY = -1.0e30  # m, the top of a column without fluid: below any floor
 
 
+def probe_slot(t: float, probe_dt: float) -> int:
+    """The multiple of probe_dt that time t has reached: a row is due when it grows."""
+    return math.floor((t + 1e-12) / probe_dt)
+
+
 @ti.data_oriented
 class ProbeSet:
     """The scene's probes on a simulation's fluid; ``sample()`` returns one value per
@@ -132,7 +137,7 @@ class ProbeLog:
         self.last = self._slot(sim.t) if resumed else -1
 
     def _slot(self, t: float) -> int:
-        return math.floor((t + 1e-12) / self.probe_dt)
+        return probe_slot(t, self.probe_dt)
 
     def __call__(self, sim) -> None:
         """Write a row if one is due at ``sim.t``."""

@@ -503,10 +503,10 @@ def scene_to_data(scene: Scene) -> dict:
     data["block"] = [table(b) for b in scene.blocks]
     if scene.probes:
         data["probe"] = [table(p) for p in scene.probes]
-    if scene.obstacles:  # (a scene without keeps the data, and run identity, it had before them)
-        data["obstacle"] = [table(o) for o in scene.obstacles]
     elif scene.output.probe_dt == Output.probe_dt:  # a scene without probes keeps the data it had before them
         del data["output"]["probe_dt"]
+    if scene.obstacles:  # (a scene without keeps the data, and run identity, it had before them)
+        data["obstacle"] = [table(o) for o in scene.obstacles]
     return data
 
 

@@ -43,14 +43,14 @@ def probe_recorder(sim):
     sim.probe_series = []
     if not sim.scene.probes:
         return lambda s: None
-    from ..probes import ProbeSet
+    from ..probes import ProbeSet, probe_slot
 
     probes = ProbeSet(sim.scene.probes, sim.solver, sim.state)
     probe_dt = sim.scene.output.probe_dt
     last = [-1]
 
     def record(s):
-        slot = math.floor((s.t + 1e-12) / probe_dt)
+        slot = probe_slot(s.t, probe_dt)
         if slot > last[0]:
             s.probe_series.append([s.t, *probes.sample().tolist()])
             last[0] = slot

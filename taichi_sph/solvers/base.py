@@ -252,46 +252,53 @@ class Solver:
         """rho_i and the fluid-neighbour count at the current positions, then the solver's
         per-particle ``_after_density``."""
         s = self.state
-        rho_i, n_nb = self.density_at(i, s.x)
-        s.n_neighbors[i] = n_nb
-        if ti.static(not self.continuity):
+        if ti.static(self.continuity):  # the same walk gives the count and d rho / dt
+            acc = ti.Vector([0.0, 0.0, 0.0])
+            self.grid.for_each_neighbor(i, s.x, self._visit_continuity, acc)
+            s.n_neighbors[i] = ti.cast(acc[0], ti.i32)
+            self.drho[i] = ti.Vector([acc[1], acc[2]])
+        else:
+            rho_i, n_nb = self.density_at(i, s.x)
+            s.n_neighbors[i] = n_nb
             s.rho[i] = rho_i
             self._after_density(i)
 
     @ti.func
     def continuity_pass(self, dt_rho, g_scale):
-        """rho += dt_rho d rho / dt, the rate at the current x and v, then the solver's
-        ``_after_density``. Run at the start of a step, it is the density half of the
-        symplectic Euler step that moved the particles: v and x of the last step first, then
-        rho with that v (forward Euler in both grows the acoustic modes without bound)."""
+        """rho += dt_rho d rho / dt, the rate the density pass took at the current x and v
+        (its diffusion's hydrostatic part scaled by the gravity of the step), then the
+        solver's ``_after_density``. Run at the start of a step, it is the density half of
+        the symplectic Euler step that moved the particles: v and x of the last step first,
+        then rho with that v (forward Euler in both grows the acoustic modes without bound)."""
         s = self.state
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
-            acc = ti.Vector([0.0, g_scale])
-            self.grid.for_each_neighbor(i, s.x, self._visit_continuity, acc)
-            self.drho[i] = acc[0]
-        ti.loop_config(serialize=self.grid.serial_passes)
-        for i in range(self.n_fluid):
-            s.rho[i] += dt_rho * self.drho[i]
+            rate = self.drho[i]
+            s.rho[i] += dt_rho * (rate[0] - g_scale * rate[1])
             self._after_density(i)
 
     @ti.func
     def _visit_continuity(self, i, j, r_ij, acc: ti.template()):
-        """d rho_i / dt from neighbour j: the continuity equation (walls at rest, of mass
-        Psi_b) and, between fluid particles, the density diffusion of ``terms``, less its
-        hydrostatic part rho_ji^H = rho0 g . r_ji / c_eos^2 (dp/drho = c_eos^2 at rho0)."""
+        """Neighbour j's share of (fluid-neighbour count, d rho_i / dt at full gravity less
+        its hydrostatic part, that part per unit gravity): the continuity equation (walls at
+        rest, of mass Psi_b) and, between fluid particles, the density diffusion of
+        ``terms``, whose hydrostatic part rho_ji^H = rho0 g . r_ji / c_eos^2 (dp/drho =
+        c_eos^2 at rho0) is linear in gravity, so the step's ramped gravity scales it."""
         s = self.state
+        acc[0] += self._neighbor_count(j, r_ij)
         grad_w = self.W.grad(r_ij)
-        rate = terms.continuity_term(s.m[j], s.v[i] - s.v[j], grad_w)
+        acc[1] += terms.continuity_term(s.m[j], s.v[i] - s.v[j], grad_w)
         if ti.static(self.delta_h_c > 0):
             fluid = j < self.n_fluid
             rho_j = ti.select(fluid, s.rho[j], self.rho0)
-            rho_hydro_ji = self.rho0 * acc[1] * self.gravity.dot(-r_ij) / self.eos_slope
+            vol_j = s.m[j] / rho_j
+            rho_hydro_ji = self.rho0 * self.gravity.dot(-r_ij) / self.eos_slope
             diffusion = terms.density_diffusion_term(
-                self.delta_h_c, s.m[j] / rho_j, s.rho[i] - rho_j, rho_hydro_ji, r_ij, self.h_s, grad_w
+                self.delta_h_c, vol_j, s.rho[i] - rho_j, 0.0, r_ij, self.h_s, grad_w
             )
-            rate += ti.select(fluid, diffusion, 0.0)
-        acc[0] += rate
+            hydro = -terms.density_diffusion_term(self.delta_h_c, vol_j, 0.0, rho_hydro_ji, r_ij, self.h_s, grad_w)
+            acc[1] += ti.select(fluid, diffusion, 0.0)
+            acc[2] += ti.select(fluid, hydro, 0.0)
 
     @ti.func
     def density_at(self, i, x: ti.template()):
@@ -311,10 +318,15 @@ class Solver:
     @ti.func
     def _visit_density(self, i, j, r_ij, acc: ti.template()):
         acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)  # 0 beyond the support (skin)
+        acc[1] += self._neighbor_count(j, r_ij)
+
+    @ti.func
+    def _neighbor_count(self, j, r_ij):
+        """1 for a fluid neighbour within the support, else 0."""
         fluid = j < self.n_fluid
         if ti.static(self.skin > 0):  # lists reach beyond the support: count only within it
             fluid = fluid and r_ij.norm_sqr() < self.h2
-        acc[1] += ti.select(fluid, 1.0, 0.0)
+        return ti.select(fluid, 1.0, 0.0)
 
     @ti.func
     def nonpressure_pass(self, nu, nu_b, g_scale):

@@ -52,7 +52,8 @@ class WCSPH(Solver):
         self.continuity = w.density == "continuity"
         if self.continuity:
             self.delta_h_c = w.density_diffusion * self.h_s * self.c  # delta h c0, m^2/s
-            self.drho = ti.field(float, max(state.n_fluid, 1))  # kg/m^3/s, d rho / dt
+            # kg/m^3/s: d rho / dt at full gravity less the diffusion's hydrostatic part, that part
+            self.drho = ti.Vector.field(2, float, max(state.n_fluid, 1))
 
     def neighbor_skin(self, scene) -> float:
         return scene.wcsph.neighbor_skin
