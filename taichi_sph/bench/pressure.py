@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validation import find_reference, load_reference, pressure_metrics
+from .validation import dimensionless_metrics, find_reference, load_reference, pressure_metrics
 
 BUCHNER, OBSTACLE = "dam_break_buchner", "dam_break_obstacle"
 
@@ -74,25 +74,28 @@ def probe_rows(row: dict, sim) -> list[dict]:
         if row["status"] == "ok" and len(t) > 2:
             m = pressure_metrics(t, p, rho0, g, H, case.level_window, case.peak_window)
             values = {"impact_T": m.impact_T, "level_P": m.level, "noise_P": m.noise, "second_peak_T": m.second_peak_T}
-            out |= {k: (v if math.isfinite(v) else None) for k, v in values.items()}  # nan: not in the run
+            out |= {key: _finite(v) for key, v in values.items()}
         rows.append(out)
     return rows
 
 
 def experiment_metrics(scene_name: str) -> dict:
-    """The experiments' own impact, level and second peak, from their scatter: impact the
-    first T with P > 0.3, level the mean P in the window, peak the T of the largest P."""
+    """The experiments' own impact, level and second peak, from their scatter sorted by T,
+    by the rules of ``dimensionless_metrics`` (impact the first T with P > 0.3, level the
+    mean P in the window, peak the T of the largest P)."""
     case = PRESSURE_CASES[scene_name]
     out = {}
     for probe, name in case.references.items():
         ref = load_reference(find_reference(name))
         ref = ref[np.argsort(ref[:, 0])]
-        hit = ref[ref[:, 1] > 0.3]
-        level = ref[(ref[:, 0] >= case.level_window[0]) & (ref[:, 0] <= case.level_window[1]), 1]
-        entry = {"file": name, "impact_T": float(hit[0, 0]) if len(hit) else None}
-        entry["level_P"] = float(level.mean()) if len(level) else None
+        m = dimensionless_metrics(ref[:, 0], ref[:, 1], case.level_window, case.peak_window)
+        entry = {"file": name, "impact_T": _finite(m.impact_T), "level_P": _finite(m.level)}
         if case.peak_window:
-            win = ref[(ref[:, 0] >= case.peak_window[0]) & (ref[:, 0] <= case.peak_window[1])]
-            entry["second_peak_T"] = float(win[np.argmax(win[:, 1]), 0]) if len(win) else None
+            entry["second_peak_T"] = _finite(m.second_peak_T)
         out[probe] = entry
     return out
+
+
+def _finite(v: float) -> float | None:
+    """v, or None where the series has no such value (nan)."""
+    return v if math.isfinite(v) else None

@@ -195,6 +195,14 @@ def pressure_metrics(
     level window. Samples are assumed evenly spaced in t (``output.probe_dt``)."""
     T = np.asarray(t, float) * math.sqrt(g / H)
     P = np.asarray(p, float) / (rho0 * g * H)
+    return dimensionless_metrics(T, P, level_window, peak_window)
+
+
+def dimensionless_metrics(
+    T: np.ndarray, P: np.ndarray, level_window: tuple[float, float], peak_window: tuple[float, float] | None = None
+) -> PressureMetrics:
+    """``pressure_metrics`` of a series already in T and P, in increasing T (an
+    experiment's scatter too: its noise then means nothing)."""
     hit = np.nonzero(P > IMPACT_P)[0]
     impact = float(T[hit[0]]) if hit.size else float("nan")
     inside = (T >= level_window[0]) & (T <= level_window[1])
@@ -215,8 +223,3 @@ def pressure_metrics(
         if win.any():
             peak = float(T[win][np.argmax(P[win])])
     return PressureMetrics(impact, level, noise, peak)
-
-
-def load_probe_reference(name: str) -> np.ndarray:
-    """(n, 2) array of (T, P) from a reference pressure CSV ('#' comments, 'T,P' header)."""
-    return load_reference(find_reference(name))
