@@ -49,10 +49,8 @@ def wait_for(path: Path, proc, timeout: float) -> None:
 def read_vtp(path: Path) -> dict:
     """A .vtp file through VTK's XML reader (the one ParaView uses): ``points`` (n, 3),
     ``verts`` (the vertex cells' point ids), ``arrays`` (point data by name) and ``t``
-    (its TimeValue, or None)."""
-    import pytest
-
-    pytest.importorskip("vtkmodules.vtkIOXML", reason="the vtk package (the test extra) reads .vtp files")
+    (its TimeValue, or None). VTK is in the test extra (``pip install ".[test]"``): without
+    it the frame tests fail rather than pass unread."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
     from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
