@@ -107,3 +107,25 @@ def test_pressure_rows_measure_the_wall_probe(tiny_bench):
         assert 5.2 <= r["second_peak_T"] <= 6.5
     ref = results["reference"]["pressure"]["dam_break_buchner"]["probes"]["P1"]
     assert ref["impact_T"] == pytest.approx(2.59, abs=0.05) and ref["level_P"] == pytest.approx(0.54, abs=0.02)
+
+
+def test_still_water_is_settled_at_each_radius_with_the_scene_support_and_the_plan_ones(tmp_path, monkeypatch):
+    """The hydrostatic group: per radius, the scene's own support, then each of the plan's
+    wider ones, both solvers; the summary's hydrostatic error is the scene-support run's."""
+    from taichi_sph.bench import runs
+
+    plan = bench.Plan("supports", (0.02,), (0.02, 0.01), 0.1, (0.02,), 1, 1, 0.02, 1, still_supports=(6.0,))
+    b = runs.Bench(plan, tmp_path, {})
+    cases = []
+    monkeypatch.setattr(b, "run", lambda case: cases.append(case))
+    b.hydrostatic()
+    seen = [(c.overrides["particles.radius"], c.overrides.get("particles.support_factor"), c.solver) for c in cases]
+    assert seen == [(r, s, solver) for r in (0.02, 0.01) for s in (None, 6.0) for solver in ("wcsph", "pcisph")]
+
+    def row(solver, radius, support, slope):
+        return {"solver": solver, "status": "ok", "group": "hydrostatic", "radius_m": radius, "support_factor": support,
+                "particles": 1, "hydro_slope_error_pct": slope, "hydro_bottom_error_pct": slope}  # fmt: skip
+
+    rows = [row(s, 0.01, 6.0, 0.5) for s in ("wcsph", "pcisph")] + [row(s, 0.02, 4.0, 2.8) for s in ("wcsph", "pcisph")]
+    summary = runs.summarise(rows, [], {})
+    assert summary["wcsph"]["hydro_slope_error_pct"] == 2.8 and summary["pcisph"]["hydro_bottom_error_pct"] == 2.8

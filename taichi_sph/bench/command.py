@@ -71,7 +71,8 @@ def accuracy_text(row: dict) -> str | None:
 
         return f"{row['probe']} T0 {cell('impact_T')} P {cell('level_P')} ~{cell('noise_P')}"
     if row.get("hydro_slope_error_pct") is not None:
-        return f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%"
+        text = f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%"
+        return text + (f", support {row['support_factor']:g}r" if row.get("support_factor") else "")
     return None
 
 

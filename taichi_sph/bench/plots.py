@@ -55,7 +55,12 @@ def _radii(rows) -> list[float]:
 
 
 def _label(row) -> str:
-    return f"{row['solver'].upper()} N={row['particles']}"
+    """Solver and particle count, and the kernel support where it is not the default."""
+    from ..scene import Particles
+
+    support = row.get("support_factor") or Particles.support_factor
+    wide = f", support {support:g}r" if support != Particles.support_factor else ""
+    return f"{row['solver'].upper()} N={row['particles']}{wide}"
 
 
 def plot_all(results: dict, out: Path) -> list[Path]:

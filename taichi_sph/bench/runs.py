@@ -42,7 +42,7 @@ COMPRESSION_LIMIT_PCT = 3.0  # stiffness sweep stops above this
 GROUPS = ("accuracy", "hydrostatic", "stability", "stiffness", "pressure", "obstacle")
 
 COLUMNS = (  # one row per run, in CSV order; units in the names
-    "id", "group", "scene", "solver", "dim", "particles", "radius_m",
+    "id", "group", "scene", "solver", "dim", "particles", "radius_m", "support_factor",
     "dt_policy", "dt_fixed_s", "dt_scale", "speed_of_sound_m_s",
     "status", "failure", "reason", "diverged_step", "diverged_t_s",
     "sim_s", "wall_s", "compile_s", "wall_per_sim_s", "steps", "dt_mean_s", "dt_initial_s",
@@ -70,11 +70,27 @@ class Plan:
     stiffness_steps: int  # at most this many sqrt(2) cuts of the speed of sound
     pressure_radii: tuple[float, ...] = ()  # the Buchner dam break's
     obstacle_radii: tuple[float, ...] = ()  # the dam break against a box (3D)
+    # kernel supports (in r) the still water is settled with besides the scene's own: the
+    # hydrostatic error is the discrete kernel's, and it shrinks as the support widens
+    still_supports: tuple[float, ...] = ()
     T_end: float = 3.0  # dimensionless end time of every dam-break run
 
 
 PLANS = {
-    "quick": Plan("quick", (0.01, 0.005), (0.01,), 2.0, (0.01, 0.005), 8, 0, 0.01, 6, (0.012, 0.006), (0.025,)),
+    "quick": Plan(
+        "quick",
+        (0.01, 0.005),
+        (0.01,),
+        2.0,
+        (0.01, 0.005),
+        8,
+        0,
+        0.01,
+        6,
+        (0.012, 0.006),
+        (0.025,),
+        still_supports=(6.0,),
+    ),
     "full": Plan(
         "full",
         (0.01, 0.005, 0.0025),
@@ -87,6 +103,7 @@ PLANS = {
         8,
         (0.006, 0.004, 0.003),
         (0.02, 0.015),
+        still_supports=(5.0, 6.0),
     ),
 }
 
@@ -141,6 +158,7 @@ def make_row(case: Case, row_id: int, sim, status: str, reason: str, first: dict
         "dim": scene.dim,
         "particles": s["fluid_particles"],
         "radius_m": scene.particles.radius,
+        "support_factor": scene.particles.support_factor,
         "dt_policy": f"dt {scene.time.dt:.3g} s" if fixed else f"cfl {scene.time.cfl:g}",
         "dt_fixed_s": scene.time.dt if fixed else None,
         "dt_scale": case.dt_scale,
@@ -258,9 +276,14 @@ class Bench:
                 self.run(Case("accuracy", DAM, solver, self.dam_end_time(), {"particles.radius": radius}))
 
     def hydrostatic(self) -> None:
+        supports = (None, *self.plan.still_supports)  # None: the scene's own
         for radius in self.plan.still_radii:
-            for solver in SOLVERS:
-                self.run(Case("hydrostatic", STILL, solver, self.plan.settle_s, {"particles.radius": radius}))
+            for support in supports:
+                for solver in SOLVERS:
+                    overrides = {"particles.radius": radius}
+                    if support is not None:
+                        overrides["particles.support_factor"] = support
+                    self.run(Case("hydrostatic", STILL, solver, self.plan.settle_s, overrides))
 
     def stability_walks(self) -> None:
         for radius in self.plan.stability_radii:
@@ -396,13 +419,16 @@ def dam_end_time(T_end: float) -> float:
 
 def summarise(rows: list[dict], stability: list[dict], stiffness: dict) -> dict:
     """Per solver, the closing numbers: front error at the default resolution, hydrostatic
-    error at the finest still-water run, largest stable dt per resolution, wall s per s."""
+    error at the finest still-water run with the scene's own support, largest stable dt
+    per resolution, wall s per s."""
     default_radius = load_scene(DAM).particles.radius
+    still_support = load_scene(STILL).particles.support_factor
     out = {}
     for solver in SOLVERS:
         mine = [r for r in rows if r["solver"] == solver and r["status"] == "ok"]
         dam = [r for r in mine if r["group"] == "accuracy" and r["radius_m"] == default_radius]
-        still = sorted((r for r in mine if r["group"] == "hydrostatic"), key=lambda r: r["radius_m"])
+        still = [r for r in mine if r["group"] == "hydrostatic" and r.get("support_factor") == still_support]
+        still.sort(key=lambda r: r["radius_m"])
         keys = ("particles", "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct")
         entry = {k: dam[0].get(k) for k in keys + ("wall_per_sim_s", "dt_mean_s")} if dam else {}
         if still:
