@@ -23,3 +23,30 @@ ti.init(arch=ti.cpu, default_fp=ti.f32, offline_cache=True, log_level=ti.WARN)
 @pytest.fixture(scope="session")
 def taichi_cpu():
     return ti
+
+
+# Test files by their measured cost (worker seconds on a 2-core VM, cold Taichi cache), the
+# dearest first. pytest-xdist's loadfile hands files out in collection order, so dear
+# files handed out last run alone at the end while the other worker idles (three minutes
+# of the suite's eleven); longest first keeps both workers busy to the end. Files not
+# named keep their order, after these.
+DEAREST_FIRST = (
+    "test_bench.py",
+    "test_pcisph.py",
+    "test_still_water.py",
+    "test_obstacles.py",
+    "test_robustness.py",
+    "test_probes.py",
+    "test_viewer.py",
+    "test_dam_break.py",
+    "test_gpu_path.py",
+    "test_continuity.py",
+    "test_reliability.py",
+    "test_perf.py",
+    "test_stability.py",
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: k for k, name in enumerate(DEAREST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order within a file kept
