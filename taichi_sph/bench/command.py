@@ -35,7 +35,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..scene import SceneError
-from .runs import COLUMNS, GROUPS, PLANS, SCHEMA, Bench, Plan
+from .runs import COLUMNS, GROUPS, PLANS, SCHEMA, Bench, Plan, support_note
 
 __all__ = ["COLUMNS", "GROUPS", "PLANS", "SCHEMA", "Plan", "main", "run_validation"]
 
@@ -71,8 +71,9 @@ def accuracy_text(row: dict) -> str | None:
 
         return f"{row['probe']} T0 {cell('impact_T')} P {cell('level_P')} ~{cell('noise_P')}"
     if row.get("hydro_slope_error_pct") is not None:
-        text = f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%"
-        return text + (f", support {row['support_factor']:g}r" if row.get("support_factor") else "")
+        return f"dp/dy {row['hydro_slope_error_pct']:+.1f}%, p0 {row['hydro_bottom_error_pct']:+.1f}%" + support_note(
+            row
+        )
     return None
 
 

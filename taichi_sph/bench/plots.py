@@ -56,11 +56,9 @@ def _radii(rows) -> list[float]:
 
 def _label(row) -> str:
     """Solver and particle count, and the kernel support where it is not the default."""
-    from ..scene import Particles
+    from .runs import support_note
 
-    support = row.get("support_factor") or Particles.support_factor
-    wide = f", support {support:g}r" if support != Particles.support_factor else ""
-    return f"{row['solver'].upper()} N={row['particles']}{wide}"
+    return f"{row['solver'].upper()} N={row['particles']}{support_note(row)}"
 
 
 def plot_all(results: dict, out: Path) -> list[Path]:

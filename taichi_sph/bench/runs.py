@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io import atomic_write, write_json
-from ..scene import load_scene
+from ..scene import Particles, load_scene
 from .pressure import BUCHNER, OBSTACLE, PRESSURE_CASES, experiment_metrics, probe_recorder, probe_rows
 from .validation import (
     GATE_SHIFT_T,
@@ -417,6 +417,12 @@ def dam_end_time(T_end: float) -> float:
     return T_end / math.sqrt(2.0 * g / a)
 
 
+def support_note(row: dict) -> str:
+    """ ", support 6r" for a run at a kernel support other than the default, else ""."""
+    support = row.get("support_factor") or Particles.support_factor
+    return f", support {support:g}r" if support != Particles.support_factor else ""
+
+
 def summarise(rows: list[dict], stability: list[dict], stiffness: dict) -> dict:
     """Per solver, the closing numbers: front error at the default resolution, hydrostatic
     error at the finest still-water run with the scene's own support, largest stable dt
@@ -427,7 +433,9 @@ def summarise(rows: list[dict], stability: list[dict], stiffness: dict) -> dict:
     for solver in SOLVERS:
         mine = [r for r in rows if r["solver"] == solver and r["status"] == "ok"]
         dam = [r for r in mine if r["group"] == "accuracy" and r["radius_m"] == default_radius]
-        still = [r for r in mine if r["group"] == "hydrostatic" and r.get("support_factor") == still_support]
+        still = [
+            r for r in mine if r["group"] == "hydrostatic" and r.get("support_factor", still_support) == still_support
+        ]
         still.sort(key=lambda r: r["radius_m"])
         keys = ("particles", "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct")
         entry = {k: dam[0].get(k) for k in keys + ("wall_per_sim_s", "dt_mean_s")} if dam else {}
