@@ -112,6 +112,8 @@ class ParticleWalls:
         self.exit = BoxExit(scene, grow=0.0, restitution=0.0)
         self.lo = (0.0,) * scene.dim  # m, the inner faces (compile-time constants)
         self.hi = tuple(float(s) for s in scene.tank.size)
+        # extrapolate_pass's sums over fluid f: p_f W_bf, W_bf, g . rho_f (x_b - x_f) W_bf
+        self.wall_sums = ti.types.struct(pw=float, w=float, hydro_w=float)
 
     def positions(self) -> np.ndarray:
         return self._x
@@ -154,21 +156,21 @@ class ParticleWalls:
         ti.loop_config(serialize=grid.serial_passes)
         for q in range(grid.n_near_static[None]):
             b = grid.near_static[q]
-            acc = ti.Vector([0.0, 0.0, 0.0, g_scale])
-            self.solver.grid.for_each_neighbor(b, s.x, self._visit_pressure, acc)
+            acc = self.wall_sums(pw=0.0, w=0.0, hydro_w=0.0)
+            self.solver.grid.for_each_neighbor(b, s.x, self._visit_pressure, acc, {"g_scale": g_scale})
             p = 0.0
-            if acc[1] > 0:
-                p = ti.max((acc[0] + acc[2]) / acc[1], 0.0)
+            if acc.w > 0:
+                p = ti.max((acc.pw + acc.hydro_w) / acc.w, 0.0)
             s.p[b] = p
 
     @ti.func
-    def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
+    def _visit_pressure(self, i, j, r_ij, acc: ti.template(), g_scale):
         if j < self.solver.n_fluid:
             s = self.solver.state
             w = self.solver.W.value(r_ij.norm())
-            acc[0] += s.p[j] * w
-            acc[1] += w
-            acc[2] += acc[3] * s.rho[j] * self.solver.gravity.dot(r_ij) * w
+            acc.pw += s.p[j] * w
+            acc.w += w
+            acc.hydro_w += g_scale * s.rho[j] * self.solver.gravity.dot(r_ij) * w
 
     @ti.func
     def collide(self, x, v):

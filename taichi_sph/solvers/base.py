@@ -4,8 +4,9 @@
 particle has moved half of it since the last build) -> density -> non-pressure
 acceleration (gravity, viscosity) -> ``solve_pressure(dt)`` -> symplectic Euler and walls,
 fused with the reduction that feeds the time step and the health check. Each pass body
-is a per-particle ``ti.func`` (``density_at``, ``nonpressure_at``, ``pressure_accel_at``),
-so a solver fuses passes that only read what the previous one wrote (``forces_pass``).
+is a per-particle ``ti.func`` of ``sums.NeighbourSums`` (``density_at``,
+``nonpressure_at``, ``pressure_accel_at``), so a solver fuses passes that only read what
+the previous one wrote (``forces_pass``).
 The same kernels run on every backend. The time step is the MIN of the CFL, force and
 viscous bounds (Becker & Teschner 2007, eqs. 12-13; Monaghan 1992) times the scene's
 CFL number.
@@ -18,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from .. import terms
 from ..grid import HashGrid
 from ..grid_layout import list_slots
 from ..particles import ParticleState
 from ..scan import ordered_sum, sum_block
 from ..smoothing import make_kernel
+from .sums import NeighbourSums
 
 REORDER_EVERY = 25  # steps between reorders of the fluid by grid slot
 # dt <= VISCOUS_NUMBER h^2 / nu for the laminar viscosity (Morris et al. 1997), not scaled
@@ -58,7 +59,7 @@ class Diverged(RuntimeError):
 
 
 @ti.data_oriented
-class Solver:
+class Solver(NeighbourSums):
     name = "base"
     uses_sound_speed = False  # whether the CFL bound carries the speed of sound
 
@@ -112,6 +113,7 @@ class Solver:
         self._stats_out = np.zeros(8)  # written by the integrating kernel: see integrate_pass
         self.sum_block = sum_block(self.n_fluid)  # terms per block of the fixed-order sums
         self.partial_sums = ti.field(float, max(1, -(-self.n_fluid // self.sum_block)))
+        self.define_sums()
         boundary.bind(self)
 
     def step_cap(self, scene) -> float:
@@ -253,10 +255,10 @@ class Solver:
         per-particle ``_after_density``."""
         s = self.state
         if ti.static(self.continuity):  # the same walk gives the count and d rho / dt
-            acc = ti.Vector([0.0, 0.0, 0.0])
+            acc = self.continuity_sums(neighbors=0.0, rate=0.0, rate_hydro=0.0)
             self.grid.for_each_neighbor(i, s.x, self._visit_continuity, acc)
-            s.n_neighbors[i] = ti.cast(acc[0], ti.i32)
-            self.drho[i] = ti.Vector([acc[1], acc[2]])
+            s.n_neighbors[i] = ti.cast(acc.neighbors, ti.i32)
+            self.drho[i] = ti.Vector([acc.rate, acc.rate_hydro])
         else:
             rho_i, n_nb = self.density_at(i, s.x)
             s.n_neighbors[i] = n_nb
@@ -278,36 +280,6 @@ class Solver:
             self._after_density(i)
 
     @ti.func
-    def _visit_continuity(self, i, j, r_ij, acc: ti.template()):
-        """Neighbour j's share of (fluid-neighbour count, d rho_i / dt at full gravity less
-        its hydrostatic part, that part per unit gravity): the continuity equation (walls at
-        rest, of mass Psi_b) and, between fluid particles, the density diffusion of
-        ``terms``, whose hydrostatic part rho_ji^H = rho0 g . r_ji / c_eos^2 (dp/drho =
-        c_eos^2 at rho0) is linear in gravity, so the step's ramped gravity scales it."""
-        s = self.state
-        acc[0] += self._neighbor_count(j, r_ij)
-        grad_w = self.W.grad(r_ij)
-        acc[1] += terms.continuity_term(s.m[j], s.v[i] - s.v[j], grad_w)
-        if ti.static(self.delta_h_c > 0):
-            fluid = j < self.n_fluid
-            rho_j = ti.select(fluid, s.rho[j], self.rho0)
-            vol_j = s.m[j] / rho_j
-            rho_hydro_ji = self.rho0 * self.gravity.dot(-r_ij) / self.eos_slope
-            diffusion = terms.density_diffusion_term(
-                self.delta_h_c, vol_j, s.rho[i] - rho_j, 0.0, r_ij, self.h_s, grad_w
-            )
-            hydro = -terms.density_diffusion_term(self.delta_h_c, vol_j, 0.0, rho_hydro_ji, r_ij, self.h_s, grad_w)
-            acc[1] += ti.select(fluid, diffusion, 0.0)
-            acc[2] += ti.select(fluid, hydro, 0.0)
-
-    @ti.func
-    def density_at(self, i, x: ti.template()):
-        """(rho_i at positions x, number of fluid neighbours)."""
-        acc = ti.Vector([self.state.m[i] * self.W.value(0.0), 0.0])
-        self.grid.for_each_neighbor(i, x, self._visit_density, acc)
-        return acc[0], ti.cast(acc[1], ti.i32)
-
-    @ti.func
     def _after_density(self, i):
         """Per-particle work fused into the density pass (WCSPH: its equation of state)."""
 
@@ -316,79 +288,10 @@ class Solver:
         """Per-particle work fused into the integration (PCISPH: the pressure that acted)."""
 
     @ti.func
-    def _visit_density(self, i, j, r_ij, acc: ti.template()):
-        acc[0] += terms.density_term(self.W, self.state.m[j], r_ij)  # 0 beyond the support (skin)
-        acc[1] += self._neighbor_count(j, r_ij)
-
-    @ti.func
-    def _neighbor_count(self, j, r_ij):
-        """1 for a fluid neighbour within the support, else 0."""
-        fluid = j < self.n_fluid
-        if ti.static(self.skin > 0):  # lists reach beyond the support: count only within it
-            fluid = fluid and r_ij.norm_sqr() < self.h2
-        return ti.select(fluid, 1.0, 0.0)
-
-    @ti.func
     def nonpressure_pass(self, nu, nu_b, g_scale):
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             self.state.a[i] = self.nonpressure_at(i, nu, nu_b, g_scale)
-
-    @ti.func
-    def nonpressure_at(self, i, nu, nu_b, g_scale):
-        """Gravity plus viscosity (fluid: nu, walls: nu_b) on particle i."""
-        a = g_scale * self.gravity
-        if ti.static(self.has_viscosity):
-            acc = ti.Vector([0.0, nu, nu_b] + [0.0] * self.dim)
-            self.grid.for_each_neighbor(i, self.state.x, self._visit_viscosity, acc)
-            for d in ti.static(range(self.dim)):
-                a[d] += acc[3 + d]
-        return a
-
-    @ti.func
-    def _visit_viscosity(self, i, j, r_ij, acc: ti.template()):
-        a = self._viscosity_pair(i, j, r_ij, self.W.grad(r_ij), acc[1], acc[2])
-        for d in ti.static(range(self.dim)):
-            acc[3 + d] += a[d]
-
-    @ti.func
-    def _viscosity_pair(self, i, j, r_ij, grad_w, nu, nu_b):
-        s = self.state
-        coef = nu if j < self.n_fluid else nu_b
-        v_ij = s.v[i] - s.v[j]
-        a = ti.Vector.zero(float, self.dim)
-        # selects, not branches: both sides are loaded and the list loop stays a SIMD loop
-        rho_j = ti.select(j < self.n_fluid, s.rho[j], self.rho0)
-        if ti.static(self.artificial):
-            a = terms.artificial_viscosity_term(coef, self.c, s.m[j], s.rho[i], rho_j, v_ij, r_ij, self.h_s, grad_w)
-        else:
-            a = terms.laminar_viscosity_term(self.dim, coef, s.m[j] / rho_j, v_ij, r_ij, self.h_s, grad_w)
-        return a
-
-    @ti.func
-    def forces_at(self, i, nu, nu_b, g_scale):
-        """(non-pressure, pressure) acceleration of particle i at the current positions
-        in one neighbour walk: each pair's kernel gradient computed once for both."""
-        a = g_scale * self.gravity
-        acc = ti.Vector([self._p_over_rho2(i), nu, nu_b] + [0.0] * (2 * self.dim))
-        self.grid.for_each_neighbor(i, self.state.x, self._visit_forces, acc)
-        a_p = ti.Vector.zero(float, self.dim)
-        for d in ti.static(range(self.dim)):
-            a_p[d] = acc[3 + self.dim + d]
-            if ti.static(self.has_viscosity):
-                a[d] += acc[3 + d]
-        return a, a_p
-
-    @ti.func
-    def _visit_forces(self, i, j, r_ij, acc: ti.template()):
-        grad_w = self.W.grad(r_ij)
-        if ti.static(self.has_viscosity):
-            a = self._viscosity_pair(i, j, r_ij, grad_w, acc[1], acc[2])
-            for d in ti.static(range(self.dim)):
-                acc[3 + d] += a[d]
-        a_p = self._pressure_pair(j, acc[0], grad_w)
-        for d in ti.static(range(self.dim)):
-            acc[3 + self.dim + d] += a_p[d]
 
     @ti.func
     def acceleration_pass(self, x: ti.template()):
@@ -398,32 +301,6 @@ class Solver:
         ti.loop_config(serialize=self.grid.serial_passes)
         for i in range(self.n_fluid):
             self.a_p[i] = self.pressure_accel_at(i, x)
-
-    @ti.func
-    def pressure_accel_at(self, i, x: ti.template()):
-        acc = ti.Vector([self._p_over_rho2(i)] + [0.0] * self.dim)
-        self.grid.for_each_neighbor(i, x, self._visit_pressure, acc)
-        a = ti.Vector.zero(float, self.dim)
-        for d in ti.static(range(self.dim)):
-            a[d] = acc[1 + d]
-        return a
-
-    @ti.func
-    def _visit_pressure(self, i, j, r_ij, acc: ti.template()):
-        a = self._pressure_pair(j, acc[0], self.W.grad(r_ij))
-        for d in ti.static(range(self.dim)):
-            acc[1 + d] += a[d]
-
-    @ti.func
-    def _pressure_pair(self, j, pi_rho2, grad_w):
-        wall = self.state.p[j] / (self.rho0 * self.rho0)
-        pj_rho2 = ti.select(j < self.n_fluid, self._p_over_rho2(j), wall)  # (a select: see _viscosity_pair)
-        return terms.pressure_term(self.state.m[j], pi_rho2, pj_rho2, grad_w)
-
-    @ti.func
-    def _p_over_rho2(self, j):
-        """p_j / rho_j^2 of a fluid particle; PCISPH divides by rho0^2 instead."""
-        return self.state.p[j] / (self.state.rho[j] * self.state.rho[j])
 
     @ti.kernel
     def _integrate(self, dt: float, out: ti.types.ndarray()):
