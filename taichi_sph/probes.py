@@ -40,7 +40,7 @@ import taichi as ti
 
 from .io import OutputError, atomic_write
 from .scan import sum_block
-from .scene import UP_AXIS
+from .scene_model import UP_AXIS
 from .simulation import FRONT_MIN_NEIGHBORS
 
 KIND_CODES = {"pressure": 0, "height": 1}

@@ -7,7 +7,8 @@ import pytest
 from helpers import run_scene
 from test_still_water import assert_hydrostatic
 
-from taichi_sph.scene import UP_AXIS, SceneError, load_scene
+from taichi_sph.scene import SceneError, load_scene
+from taichi_sph.scene_model import UP_AXIS
 
 SETTLE_S = 1.0
 

@@ -20,7 +20,9 @@ from taichi_sph.boundary import make_boundary
 from taichi_sph.memory import boundary_count, fluid_count
 from taichi_sph.obstacles import exposed_faces, shell
 from taichi_sph.particles import fluid_layout
-from taichi_sph.scene import SCENES_DIR, UP_AXIS, SceneError, load_scene, parse_scene
+from taichi_sph.scene import SceneError, load_scene, parse_scene
+from taichi_sph.scene_files import SCENES_DIR
+from taichi_sph.scene_model import UP_AXIS
 
 RHO0, G = 1000.0, 9.81
 

@@ -23,7 +23,9 @@ from helpers import settled_probes
 
 from taichi_sph import cli, memory
 from taichi_sph.runner import PROBES_FILE, HeadlessRun
-from taichi_sph.scene import SCENES_DIR, UP_AXIS, SceneError, load_scene, parse_scene, scene_to_data
+from taichi_sph.scene import SceneError, load_scene, parse_scene, scene_to_data
+from taichi_sph.scene_files import SCENES_DIR
+from taichi_sph.scene_model import UP_AXIS
 
 ROOT = Path(__file__).resolve().parent.parent
 RHO0, G = 1000.0, 9.81

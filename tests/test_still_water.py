@@ -6,7 +6,7 @@ import pytest
 from helpers import run_scene
 
 from taichi_sph.bench.validation import hydrostatic_fit
-from taichi_sph.scene import UP_AXIS
+from taichi_sph.scene_model import UP_AXIS
 
 SETTLE_S = 1.0  # s of simulated time before measuring
 

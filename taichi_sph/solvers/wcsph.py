@@ -15,7 +15,7 @@ density of its column (``hydrostatic_density``), so still water starts at rest.
 import numpy as np
 import taichi as ti
 
-from ..scene import UP_AXIS
+from ..scene_model import UP_AXIS
 from .base import Solver
 
 
