@@ -112,7 +112,7 @@ def test_pressure_rows_measure_the_wall_probe(tiny_bench):
 def test_still_water_is_settled_at_each_radius_with_the_scene_support_and_the_plan_ones(tmp_path, monkeypatch):
     """The hydrostatic group: per radius, the scene's own support, then each of the plan's
     wider ones, both solvers; the summary's hydrostatic error is the scene-support run's."""
-    from taichi_sph.bench import runs
+    from taichi_sph.bench import results, runs
 
     plan = bench.Plan("supports", (0.02,), (0.02, 0.01), 0.1, (0.02,), 1, 1, 0.02, 1, still_supports=(6.0,))
     b = runs.Bench(plan, tmp_path, {})
@@ -127,14 +127,14 @@ def test_still_water_is_settled_at_each_radius_with_the_scene_support_and_the_pl
                 "particles": 1, "hydro_slope_error_pct": slope, "hydro_bottom_error_pct": slope}  # fmt: skip
 
     rows = [row(s, 0.01, 6.0, 0.5) for s in ("wcsph", "pcisph")] + [row(s, 0.02, 4.0, 2.8) for s in ("wcsph", "pcisph")]
-    summary = runs.summarise(rows, [], {})
+    summary = results.summarise(rows, [], {})
     assert summary["wcsph"]["hydro_slope_error_pct"] == 2.8 and summary["pcisph"]["hydro_bottom_error_pct"] == 2.8
 
 
 def test_a_run_at_the_default_support_is_labelled_without_it():
-    from taichi_sph.bench import runs
+    from taichi_sph.bench import results
 
     row = {"solver": "wcsph", "particles": 1250, "hydro_slope_error_pct": 0.7, "hydro_bottom_error_pct": -0.6}
     assert bench.accuracy_text({**row, "support_factor": 4.0}) == "dp/dy +0.7%, p0 -0.6%"
     assert bench.accuracy_text({**row, "support_factor": 6.0}).endswith(", support 6r")
-    assert bench_plots._label(row) == "WCSPH N=1250" and runs.support_note({"support_factor": 5.0}) == ", support 5r"
+    assert bench_plots._label(row) == "WCSPH N=1250" and results.support_note({"support_factor": 5.0}) == ", support 5r"

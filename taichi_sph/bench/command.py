@@ -35,7 +35,9 @@ from pathlib import Path
 
 from .. import __version__
 from ..scene import SceneError
-from .runs import COLUMNS, GROUPS, PLANS, SCHEMA, Bench, Plan, support_note
+from .plans import GROUPS, PLANS, Plan
+from .results import COLUMNS, SCHEMA, support_note
+from .runs import Bench
 
 __all__ = ["COLUMNS", "GROUPS", "PLANS", "SCHEMA", "Plan", "main", "run_validation"]
 

@@ -56,7 +56,7 @@ def _radii(rows) -> list[float]:
 
 def _label(row) -> str:
     """Solver and particle count, and the kernel support where it is not the default."""
-    from .runs import support_note
+    from .results import support_note
 
     return f"{row['solver'].upper()} N={row['particles']}{support_note(row)}"
 

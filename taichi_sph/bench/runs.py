@@ -1,4 +1,4 @@
-"""The bench's runs: plans, one run to a row, the groups, the summary, bench.csv.
+"""The bench's runs: one run to a row, and the groups (``plans``) that run them.
 
 A row is a flat dict of :data:`COLUMNS` (plus json-only series: ``front_TZ`` for a dam
 break, ``hydro`` for still water, ``probe_TP`` for a wall-pressure probe; a run with
@@ -8,17 +8,17 @@ compiles the kernels. Runs are deterministic, so a case asked for twice is run o
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..io import atomic_write, write_json
-from ..scene import Particles, load_scene
+from ..io import write_json
+from ..scene import load_scene
+from .plans import DAM, SOLVERS, STILL, Plan
 from .pressure import BUCHNER, OBSTACLE, PRESSURE_CASES, experiment_metrics, probe_recorder, probe_rows
+from .results import COLUMNS, SCHEMA, summarise, write_csv
 from .validation import (
     GATE_SHIFT_T,
     binned_profile,
@@ -31,81 +31,9 @@ from .validation import (
     refine_stable,
 )
 
-DAM, STILL = "dam_break_2d", "still_water_2d"
-
-
-SCHEMA = "taichi_sph.bench/1"
-SOLVERS = ("wcsph", "pcisph")
 WINDOW_T = (0.8, 3.0)  # where the front error is measured
 SQRT2 = math.sqrt(2.0)
 COMPRESSION_LIMIT_PCT = 3.0  # stiffness sweep stops above this
-GROUPS = ("accuracy", "hydrostatic", "stability", "stiffness", "pressure", "obstacle")
-
-COLUMNS = (  # one row per run, in CSV order; units in the names
-    "id", "group", "scene", "solver", "dim", "particles", "radius_m", "support_factor",
-    "dt_policy", "dt_fixed_s", "dt_scale", "speed_of_sound_m_s",
-    "status", "failure", "reason", "diverged_step", "diverged_t_s",
-    "sim_s", "wall_s", "compile_s", "wall_per_sim_s", "steps", "dt_mean_s", "dt_initial_s",
-    "particle_steps_per_s",
-    "density_error_mean_pct", "density_error_max_pct", "compression_pct", "pcisph_iterations_mean",
-    "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct",
-    "front_rms_b_pct", "front_rms_b_shifted_pct",
-    "hydro_slope_error_pct", "hydro_bottom_error_pct",
-    "probe", "impact_T", "level_P", "noise_P", "second_peak_T",
-)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Plan:
-    """What one bench mode runs. Radii in m; the 2D dam break's own is 0.005 (5000 particles)."""
-
-    name: str
-    dam_radii: tuple[float, ...]
-    still_radii: tuple[float, ...]
-    settle_s: float  # s of still water before the pressure fit
-    stability_radii: tuple[float, ...]
-    walk_steps: int  # at most this many sqrt(2) raises of dt
-    refine_steps: int  # geometric bisections of the last stable / first unstable bracket
-    stiffness_radius: float
-    stiffness_steps: int  # at most this many sqrt(2) cuts of the speed of sound
-    pressure_radii: tuple[float, ...] = ()  # the Buchner dam break's
-    obstacle_radii: tuple[float, ...] = ()  # the dam break against a box (3D)
-    # kernel supports (in r) the still water is settled with besides the scene's own: the
-    # hydrostatic error is the discrete kernel's, and it shrinks as the support widens
-    still_supports: tuple[float, ...] = ()
-    T_end: float = 3.0  # dimensionless end time of every dam-break run
-
-
-PLANS = {
-    "quick": Plan(
-        "quick",
-        (0.01, 0.005),
-        (0.01,),
-        2.0,
-        (0.01, 0.005),
-        8,
-        0,
-        0.01,
-        6,
-        (0.012, 0.006),
-        (0.025,),
-        still_supports=(6.0,),
-    ),
-    "full": Plan(
-        "full",
-        (0.01, 0.005, 0.0025),
-        (0.01, 0.005),
-        2.0,
-        (0.01, 0.005),
-        10,
-        2,
-        0.005,
-        8,
-        (0.006, 0.004, 0.003),
-        (0.02, 0.015),
-        still_supports=(5.0, 6.0),
-    ),
-}
 
 
 @dataclass(frozen=True)
@@ -415,55 +343,3 @@ def dam_end_time(T_end: float) -> float:
     """s: the dimensionless end time T_end in the dam break's own time scale."""
     a, g = dam_geometry(load_scene(DAM))
     return T_end / math.sqrt(2.0 * g / a)
-
-
-def support_note(row: dict) -> str:
-    """ ", support 6r" for a run at a kernel support other than the default, else ""."""
-    support = row.get("support_factor") or Particles.support_factor
-    return f", support {support:g}r" if support != Particles.support_factor else ""
-
-
-def summarise(rows: list[dict], stability: list[dict], stiffness: dict) -> dict:
-    """Per solver, the closing numbers: front error at the default resolution, hydrostatic
-    error at the finest still-water run with the scene's own support, largest stable dt
-    per resolution, wall s per s."""
-    default_radius = load_scene(DAM).particles.radius
-    still_support = load_scene(STILL).particles.support_factor
-    out = {}
-    for solver in SOLVERS:
-        mine = [r for r in rows if r["solver"] == solver and r["status"] == "ok"]
-        dam = [r for r in mine if r["group"] == "accuracy" and r["radius_m"] == default_radius]
-        still = [
-            r for r in mine if r["group"] == "hydrostatic" and r.get("support_factor", still_support) == still_support
-        ]
-        still.sort(key=lambda r: r["radius_m"])
-        keys = ("particles", "front_rms_pct", "front_max_pct", "front_rms_shifted_pct", "front_max_shifted_pct")
-        entry = {k: dam[0].get(k) for k in keys + ("wall_per_sim_s", "dt_mean_s")} if dam else {}
-        if still:
-            entry |= {k: still[0].get(k) for k in ("hydro_slope_error_pct", "hydro_bottom_error_pct")}
-            entry["hydro_particles"] = still[0]["particles"]
-        entry["largest_stable_dt_s"] = {
-            str(w["particles"]): w["largest_stable_dt_s"] for w in stability if w["solver"] == solver
-        }
-        out[solver] = entry
-    if stiffness:
-        out["wcsph"]["softest_speed_of_sound_m_s"] = stiffness["softest_within_limit_m_s"]
-    return out
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    def write(f):
-        text = io.StringIO()
-        w = csv.DictWriter(text, COLUMNS, extrasaction="ignore", lineterminator="\n")
-        w.writeheader()
-        for row in rows:
-            w.writerow({k: _csv_value(row.get(k)) for k in COLUMNS})
-        f.write(text.getvalue().encode())
-
-    atomic_write(path, write)
-
-
-def _csv_value(v):
-    if v is None:
-        return ""
-    return f"{v:.6g}" if isinstance(v, float) else v
