@@ -1,6 +1,6 @@
 """SPlisHSPlasH 2.19's numbers on the same dam breaks, from ``data/peer_splishsplash_2_19.csv``
 (each row names its machine and date; docs/peer/ has the scripts that produced them):
-its speed as the target numbers give it and as timed beside ours, its density error and
+its speed as the target numbers give it and as timed beside ours (the newest timing), its density error and
 its surge front, put beside our rows by ``add_peer_columns`` and ``add_peer_front``."""
 
 import csv
@@ -15,7 +15,10 @@ def _load() -> dict:
         values = {
             k: (v if k in ("source", "machine", "date", "case", "solver") else float(v)) for k, v in row.items() if v
         }
-        tables.setdefault(row["source"], {})[(row["case"], row["solver"])] = values
+        key = (row["case"], row["solver"])
+        if row["source"] == "timed":  # one timing per machine and day: keyed by all three
+            key = (row["case"], row["solver"], row["date"])
+        tables.setdefault(row["source"], {})[key] = values
     return tables
 
 
@@ -27,8 +30,12 @@ def _pairs(source: str, *keys: str) -> dict:
 
 
 PEER = _pairs("target", "wall_s_per_sim_s", "particle_steps_per_s")  # (wall s per simulated s, particle-steps/s)
-PEER_HERE = _pairs("timed", "wall_s_per_sim_s", "particle_steps_per_s")
-TIMED_ON = next(iter(_TABLES["timed"].values()))  # machine and date of the timed rows
+TIMED_ON = max(_TABLES["timed"].values(), key=lambda r: r["date"])  # machine and date of the newest timing
+PEER_HERE = {  # that timing's rows: the peer timed in turn with taichi_sph on one machine
+    (case, solver): (r["wall_s_per_sim_s"], r["particle_steps_per_s"])
+    for (case, solver, date), r in _TABLES["timed"].items()
+    if date == TIMED_ON["date"]
+}
 PEER_ERROR = _pairs("error", "density_error_avg_pct", "density_error_step_max_pct", "dt_mean_s")
 PEER_FRONT = _pairs("front", "front_rms_pct", "front_rms_shifted_pct")  # relative RMS %, unshifted and shifted
 # the peer's numbers beside ours: (row key prefix, ratio key prefix, printed label, table)

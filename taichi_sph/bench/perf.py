@@ -152,8 +152,9 @@ def measure(scene, solver: str, steps: int, warmup: int) -> dict:
 
 
 def measure_run(scene, solver: str, sim_time: float) -> dict:
-    """The first ``sim_time`` simulated seconds, timed whole after the first step (which
-    compiles); errors and iterations over every step."""
+    """The first ``sim_time`` simulated seconds, timed whole after the steps that compile
+    the kernels: the first, and with Verlet lists the first on kept lists (a kernel of
+    its own); errors and iterations over every step."""
     from ..simulation import Simulation
 
     t0 = time.perf_counter()
@@ -161,6 +162,8 @@ def measure_run(scene, solver: str, sim_time: float) -> dict:
     sv = sim.solver
     sim.record_front()
     sim.step()
+    while sv.skin > 0 and sv.rebuilds == sim.metrics.steps and sim.t < sim_time:
+        sim.step()
     setup_s, t_first, steps0, rebuilds0 = time.perf_counter() - t0, sim.t, sim.metrics.steps, sv.rebuilds
     frame_dt, next_frame, front_s = scene.time.frame_dt, scene.time.frame_dt, 0.0
     start = time.perf_counter()
