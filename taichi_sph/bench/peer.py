@@ -16,8 +16,8 @@ def _load() -> dict:
             k: (v if k in ("source", "machine", "date", "case", "solver") else float(v)) for k, v in row.items() if v
         }
         key = (row["case"], row["solver"])
-        if row["source"] == "timed":  # one timing per machine and day: keyed by all three
-            key = (row["case"], row["solver"], row["date"])
+        if row["source"] == "timed":  # one timing per machine and day
+            key = (row["case"], row["solver"], row["date"], row["machine"])
         tables.setdefault(row["source"], {})[key] = values
     return tables
 
@@ -33,8 +33,8 @@ PEER = _pairs("target", "wall_s_per_sim_s", "particle_steps_per_s")  # (wall s p
 TIMED_ON = max(_TABLES["timed"].values(), key=lambda r: r["date"])  # machine and date of the newest timing
 PEER_HERE = {  # that timing's rows: the peer timed in turn with taichi_sph on one machine
     (case, solver): (r["wall_s_per_sim_s"], r["particle_steps_per_s"])
-    for (case, solver, date), r in _TABLES["timed"].items()
-    if date == TIMED_ON["date"]
+    for (case, solver, date, machine), r in _TABLES["timed"].items()
+    if (date, machine) == (TIMED_ON["date"], TIMED_ON["machine"])
 }
 PEER_ERROR = _pairs("error", "density_error_avg_pct", "density_error_step_max_pct", "dt_mean_s")
 PEER_FRONT = _pairs("front", "front_rms_pct", "front_rms_shifted_pct")  # relative RMS %, unshifted and shifted

@@ -167,7 +167,7 @@ def measure_run(scene, solver: str, sim_time: float) -> dict:
     setup_s, t_first, steps0, rebuilds0 = time.perf_counter() - t0, sim.t, sim.metrics.steps, sv.rebuilds
     frame_dt, next_frame, front_s = scene.time.frame_dt, scene.time.frame_dt, 0.0
     start = time.perf_counter()
-    while sim.t < sim_time - 1e-12:
+    while sim.t < sim_time - 1e-12 or sim.metrics.steps == steps0:  # at least one timed step
         sim.step()
         if sim.t >= next_frame - 1e-12:  # the front, as the validation bench samples it; not timed
             lap = time.perf_counter()
