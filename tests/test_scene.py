@@ -19,6 +19,20 @@ def test_shipped_scenes_load_with_expected_sizes():
     assert load_scene("still_water_2d").fluid_height == pytest.approx(0.5)
 
 
+def test_every_shipped_scene_is_installed():
+    """`pip install .` (not editable) finds scenes in share/taichi_sph/scenes: the wheel's
+    data-files must cover every file in scenes/."""
+    import fnmatch
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    patterns = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["data-files"]
+    installed = patterns["share/taichi_sph/scenes"]
+    for path in sorted((root / "scenes").glob("*.toml")):
+        assert any(fnmatch.fnmatch(f"scenes/{path.name}", pattern) for pattern in installed), path.name
+
+
 def test_speed_of_sound_gives_about_one_percent_compression():
     s = load_scene("dam_break_2d")
     v_expected = (2 * 9.81 * 1.0) ** 0.5
