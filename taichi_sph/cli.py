@@ -258,8 +258,10 @@ def _one_line(exc: BaseException) -> str:
 
 def _main(args) -> int:
     if args.list:
-        for name, desc in list_scenes().items():
-            print(f"{name:18s} {desc}")
+        scenes = list_scenes()
+        width = max(map(len, scenes), default=0)
+        for name, desc in scenes.items():
+            print(f"{name:{width}s}  {desc}")
         return EXIT_OK
     if args.resume:
         scene, resumed = resume_plan(args)
