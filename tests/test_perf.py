@@ -49,11 +49,11 @@ def test_whole_run_row_counts_every_step(scene):
     perf.format_row({"case": "still", **row})
     as_case = {**row, "case": "2d_5k"}  # printed beside both peers' numbers
     peer.add_peer_columns(as_case)
-    assert "peer target" in perf.format_row(as_case) and "peer timed" in perf.format_row(as_case)
+    assert "peer published" in perf.format_row(as_case) and "peer timed" in perf.format_row(as_case)
 
 
 def test_peer_columns_give_both_ratios():
-    """A row gets the peer's target numbers and the peer as timed, each with its
+    """A row gets the peer's published numbers and the peer as timed, each with its
     ratios; a PCISPH row also gets the peer's DFSPH (its best solver) wall time."""
     row = {"case": "2d_5k", "solver": "pcisph", "particle_steps_per_s": 2.0e6, "wall_s_per_sim_s": 5.0}
     peer.add_peer_columns(row)

@@ -1,6 +1,6 @@
 """SPlisHSPlasH 2.19's numbers on the same dam breaks, from ``data/peer_splishsplash_2_19.csv``
 (each row names its machine and date; docs/peer/ has the scripts that produced them):
-its speed as the target numbers give it and as timed beside ours (the newest timing), its density error and
+its speed as published for another 2-core machine and as timed beside ours (the newest timing), its density error and
 its surge front, put beside our rows by ``add_peer_columns`` and ``add_peer_front``."""
 
 import csv
@@ -40,13 +40,13 @@ PEER_ERROR = _pairs("error", "density_error_avg_pct", "density_error_step_max_pc
 PEER_FRONT = _pairs("front", "front_rms_pct", "front_rms_shifted_pct")  # relative RMS %, unshifted and shifted
 # the peer's numbers beside ours: (row key prefix, ratio key prefix, printed label, table)
 PEER_SOURCES = (
-    ("peer", "speedup", "peer target", PEER),
+    ("peer", "speedup", "peer published", PEER),
     ("peer_here", "speedup_here", f"peer timed {TIMED_ON['date']}", PEER_HERE),
 )
 
 
 def add_peer_columns(row: dict) -> None:
-    """The peer's speed beside ours: its target numbers (``peer_*``) and as timed
+    """The peer's speed beside ours: its published numbers (``peer_*``) and as timed
     (``peer_here_*``), with the ratios; a PCISPH row also gets the peer's DFSPH wall time
     per simulated second (``peer_dfsph_*``, ``peer_here_dfsph_*``)."""
     case, solver = row["case"], row["solver"]

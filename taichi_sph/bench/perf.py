@@ -31,7 +31,7 @@ CASES = {  # name: (scene, particle radius in m)
     "3d_21k": ("dam_break", 0.011),
     "3d_101k": ("dam_break", 0.00665),
     "3d_200k": ("dam_break", 0.0053),  # 207,646 particles
-    "3d_1m": ("dam_break", 0.0031),  # 988,000 particles, on a GPU only
+    "3d_1m": ("dam_break", 0.0031),  # 1,030,400 particles, on a GPU only
 }
 GPU_CASES = ("3d_1m",)  # run where the backend is a GPU (the full sweep on the CPU leaves them out)
 QUICK_CASES = ("2d_5k", "3d_21k")
