@@ -275,6 +275,8 @@ def _main(args) -> int:
     checkpoints = bool(args.checkpoint_every or resumed)
     check_resources(scene, scene.solver, f64, arch, args.max_particles, out, checkpoints=checkpoints)
     window = not args.headless and display_available() and not (args.resume or args.checkpoint_every)
+    if args.screenshot is not None:
+        check_screenshot_path(Path(args.screenshot))
     if window or args.screenshot:  # writes no run folder
         try:
             return _show_live(scene, args, arch, f64, window)
@@ -290,6 +292,19 @@ def _main(args) -> int:
             _restore(sim, out)
         run = resumed["run"] if resumed else {"f64": f64}
         return run_headless(sim, scene, out, not args.no_progress, arch, args.checkpoint_every, run)
+
+
+def check_screenshot_path(path: Path) -> None:
+    """Before the run: the PNG's folder exists and is writable, and the path is no folder."""
+    import os
+
+    where = path.parent if str(path.parent) else Path(".")
+    if path.suffix.lower() != ".png":
+        raise InputError(f"--screenshot {path}: expected a .png path")
+    if path.is_dir():
+        raise InputError(f"--screenshot {path}: is a folder")
+    if not where.is_dir() or not os.access(where, os.W_OK):
+        raise InputError(f"--screenshot {path}: folder {where} does not exist or is not writable")
 
 
 def _show_live(scene, args, arch: str, f64: bool, window: bool) -> int:

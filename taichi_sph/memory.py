@@ -55,7 +55,16 @@ def _axis_count(length: float, spacing: float) -> int:
 
 def fluid_count(scene) -> int:
     """Lattice points of all blocks, as ``fluid_positions`` lays them out, less those
-    obstacles remove (overlapping blocks counted twice)."""
+    obstacles remove (overlapping blocks counted twice). Refuses a count beyond what a
+    Taichi field can index before laying out a block's axes (at r = 1e-10 m their
+    coordinates alone would take gigabytes)."""
+    spacing = 2.0 * scene.particles.radius
+    bound = sum(math.prod(int((hi - lo) / spacing) + 1 for lo, hi in zip(b.min, b.max)) for b in scene.blocks)
+    if bound >= I32_LIMIT:
+        raise ResourceError(
+            f"scene {scene.name}: about {bound:.3g} fluid particles, more than the {I32_LIMIT:,} a Taichi field "
+            "can index; use a larger particles.radius"
+        )
     return sum(fluid_left(scene, b)[1] for b in scene.blocks)
 
 

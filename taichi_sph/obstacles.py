@@ -140,6 +140,8 @@ def check_obstacles(scene, at) -> None:
                 raise SceneError(
                     f"{at(f'obstacle[{k}]', 'tank.size')}: [{lo}, {hi}] on axis {i} is outside the tank [0, {size}]"
                 )
+            if hi <= lo:
+                raise SceneError(f"{at(f'obstacle[{k}]')}: min {lo} >= max {hi} on axis {i}")
             if hi - lo < layers * 2 * r * (1 - EPS):
                 raise SceneError(
                     f"{at(f'obstacle[{k}]', 'particles.radius', 'tank.layers')}: {hi - lo:.6g} m thick on axis {i}, "

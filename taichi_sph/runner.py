@@ -16,6 +16,7 @@ and turns every way a run can end into a status, a file set and an exit code.
 from __future__ import annotations
 
 import dataclasses
+import math
 import signal
 import sys
 from pathlib import Path
@@ -28,6 +29,7 @@ from .checkpoint import CHECKPOINT, RUN_FILE, save_checkpoint
 from .io import FrameWriter, OutputError, atomic_write, frame_arrays, write_json
 
 PROBES_FILE = "probes.csv"  # written by probes.ProbeLog, for a scene with probes
+STALE_STATE = (CHECKPOINT, "last_good.npz", "diverged_state.npz")  # a fresh run removes an earlier run's
 PROBE_UNITS = {"pressure": "Pa", "height": "m"}
 
 
@@ -76,6 +78,8 @@ class HeadlessRun:
         self.sim, self.scene, self.out, self.arch = sim, scene, Path(out), arch
         run = dict(run or {})
         if "identity" not in run:  # a fresh run: the folder says whose it is before any frame
+            for name in STALE_STATE:  # an earlier run's in a --force folder would be taken for this one's
+                (self.out / name).unlink(missing_ok=True)
             n = sim.state.n_fluid + sim.state.n_boundary
             run["identity"] = identity(scene.name, scene_to_data(scene), sim.solver_name, n)
             write_json(self.out / RUN_FILE, {"identity": run["identity"], "version": __version__})
@@ -150,8 +154,9 @@ class HeadlessRun:
         if self.probes is not None:
             self.probes(sim)  # before a checkpoint of this step's clock, which keeps its row
         if self.every and sim.t >= self.next_checkpoint - 1e-12:
-            while self.next_checkpoint <= sim.t + 1e-12:
-                self.next_checkpoint += self.every
+            # the first multiple of the period after t (a period far below dt skips many)
+            periods = math.floor((sim.t + 1e-12 - self.next_checkpoint) / self.every) + 1
+            self.next_checkpoint += max(periods, 1) * self.every
             self.checkpoint()
         if self.bar is not None and sim.metrics.steps % 20 == 0:
             update_bar(self.bar, sim)

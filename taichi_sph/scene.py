@@ -47,6 +47,9 @@ CHOICES = {
     ("", "solver"): SOLVERS,
 }
 MAX_STEP_RETRIES = 10  # dt / 1024; delta grows as 1/dt^2
+MAX_ITERATIONS = 1000  # PCISPH's loop: the paper's converges in a few; beyond this a step never ends
+MAX_SUPPORT_FACTOR = 12.0  # support radius in r (the scenes use 4-6); the neighbour lists grow as its dim-th power
+MAX_NEIGHBOR_SKIN = 1.0  # WCSPH's Verlet skin, a fraction of the support (0.2 by default)
 NON_NEGATIVE = {
     ("tank", "restitution"),
     ("physics", "viscosity"),
@@ -210,8 +213,15 @@ def validate(scene: Scene, source: str, origins: dict | None = None) -> Scene:
     r = scene.particles.radius
     if 2 * r > min(scene.tank.size):
         raise SceneError(f"{at('particles.radius', 'tank.size')}: {r} m is too large for a tank of {scene.tank.size} m")
-    if scene.particles.support_factor < 2.0:
-        raise SceneError(f"{at('particles.support_factor')}: must be >= 2, got {scene.particles.support_factor}")
+    if not 2.0 <= scene.particles.support_factor <= MAX_SUPPORT_FACTOR:
+        raise SceneError(
+            f"{at('particles.support_factor')}: must be in [2, {MAX_SUPPORT_FACTOR:g}], got {scene.particles.support_factor}"
+        )
+    if scene.wcsph.neighbor_skin > MAX_NEIGHBOR_SKIN:
+        raise SceneError(
+            f"{at('wcsph.neighbor_skin')}: must be in [0, {MAX_NEIGHBOR_SKIN:g}] (a fraction of the support radius), "
+            f"got {scene.wcsph.neighbor_skin}"
+        )
     if scene.time.cfl > 1:
         raise SceneError(f"{at('time.cfl')}: must be in (0, 1], got {scene.time.cfl}")
     p = scene.pcisph
@@ -223,15 +233,17 @@ def validate(scene: Scene, source: str, origins: dict | None = None) -> Scene:
         raise SceneError(
             f"{at('pcisph.step_retries')}: must be in [0, {MAX_STEP_RETRIES}] (each halves dt), got {p.step_retries}"
         )
-    if p.min_iterations < 1 or p.max_iterations < p.min_iterations:
+    if p.min_iterations < 1 or p.max_iterations < p.min_iterations or p.max_iterations > MAX_ITERATIONS:
         raise SceneError(
-            f"{at('pcisph.min_iterations/max_iterations', 'pcisph.min_iterations', 'pcisph.max_iterations')}: need 1 <= min <= max, "
-            f"got {p.min_iterations}, {p.max_iterations}"
+            f"{at('pcisph.min_iterations/max_iterations', 'pcisph.min_iterations', 'pcisph.max_iterations')}: "
+            f"need 1 <= min <= max <= {MAX_ITERATIONS}, got {p.min_iterations}, {p.max_iterations}"
         )
     if not scene.blocks:
         raise SceneError(f"{source}: block: a scene needs at least one fluid block")
     for k, b in enumerate(scene.blocks):
         for i in range(d):
+            if b.max[i] <= b.min[i]:
+                raise SceneError(f"{at(f'block[{k}]')}: min {b.min[i]} >= max {b.max[i]} on axis {i}")
             if b.max[i] - b.min[i] < 2 * r:
                 raise SceneError(
                     f"{at(f'block[{k}]', 'particles.radius')}: extent along axis {i} must be >= 2r = {2 * r} m"

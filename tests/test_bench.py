@@ -87,10 +87,33 @@ def test_format_row_names_the_failure():
     assert bench.format_row(row).endswith("[escaped] step 3: gone")
 
 
-@pytest.mark.parametrize("argv", [["--only", "nope"], ["--out", __file__]])
-def test_bad_flags_exit_2(argv, capsys):
+BAD_FLAGS = [
+    (["--only", "nope"], "unknown group nope"),
+    (["--only", ""], "unknown group ''"),
+    (["--out", __file__], "is not a folder"),
+    (["--perf", "--steps", "0"], "argument --steps: must be in [1, 1e+08], got 0"),
+    (["--perf", "--threads", "-1"], "argument --threads: must be in [1, 4096], got -1"),
+    (["--perf", "--sim-time", "inf"], "argument --sim-time: must be > 0, got inf"),
+    (["--perf", "--cases", "foo"], "--cases foo: unknown case foo"),
+    (["--bogus"], "unrecognized arguments: --bogus"),
+]
+
+
+@pytest.mark.parametrize("argv,expected", BAD_FLAGS, ids=[" ".join(a) for a, _ in BAD_FLAGS])
+def test_bad_flags_exit_2_in_one_line_before_any_output(argv, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a default --out would be made here
     assert bench.main(argv) == 2
-    assert "error" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("taichi_sph bench: error: ") and err.count("\n") == 1 and expected in err, err
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("content,expected", [("{", "not JSON"), ('{"rows": 5}', "not a bench.json")])
+def test_replot_of_a_bad_bench_json_exits_2(content, expected, tmp_path, capsys):
+    (tmp_path / "bench.json").write_text(content)
+    assert bench.main(["--replot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(tmp_path / "bench.json") in err and expected in err, err
 
 
 def test_pressure_rows_measure_the_wall_probe(tiny_bench):

@@ -91,6 +91,9 @@ BAD = [  # argv with {tmp} for the test folder, text the one line must contain
     (["--resume", "{tmp}/run"], "unreadable checkpoint"),
     (["dam_break_2d", "--resume", "{tmp}/run"], "unreadable checkpoint"),  # the flags are compared with it
     (["dam_break_2d", "--resume", "{tmp}/run", "--screenshot", "x.png"], "--screenshot: not with --resume"),
+    (["dam_break", "--particle-radius", "1e-10"], "more than the 2,147,483,648 a Taichi field can index"),
+    (["dam_break_2d", "--screenshot", "{tmp}/nodir/s.png"], "folder {tmp}/nodir does not exist or is not writable"),
+    (["dam_break_2d", "--screenshot", "{tmp}/s.jpg"], "--screenshot {tmp}/s.jpg: expected a .png path"),
 ]
 
 
@@ -106,7 +109,7 @@ def test_bad_input_is_one_line_and_exit_2(args, expected, tmp_path, capsys, monk
     assert cli.main(_argv(args, tmp_path)) == cli.EXIT_INPUT
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("taichi_sph: error: "), err
-    assert expected in err, err
+    assert expected.replace("{tmp}", str(tmp_path)) in err, err
 
 
 def test_bad_input_through_the_real_entry_point_has_no_traceback(tmp_path):
@@ -370,3 +373,19 @@ def test_a_resumed_run_that_diverges_before_its_first_frame_points_at_its_checkp
     resumed_t = s["resumed"][-1]["t"]
     assert s["status"] == "diverged" and s["last_good"] == {"t": resumed_t, "file": "checkpoint.npz"}
     assert 0 < resumed_t < s["diverged_at"]["t"]
+
+
+def test_a_forced_run_drops_an_earlier_runs_state_and_a_tiny_checkpoint_period_keeps_pace(tmp_path, monkeypatch):
+    """--force into a folder an earlier run left its checkpoint and divergence files in: the
+    new run removes them (a --resume would take that checkpoint for this run's). A period
+    far below dt checkpoints once a step: the next checkpoint time jumps past t at once."""
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("checkpoint.npz", "last_good.npz", "diverged_state.npz"):
+        (out / name).write_bytes(b"an earlier run's")
+    monkeypatch.setattr(cli, "init_taichi", lambda *a, **k: "cpu")  # this process's Taichi
+    argv = [*TINY, "--sim-time", "0.002", "--checkpoint-every", "1e-12", "--force", "--out", str(out)]
+    assert cli.main(argv) == cli.EXIT_OK
+    assert not (out / "last_good.npz").exists() and not (out / "diverged_state.npz").exists()
+    meta, summary = read_meta(out / "checkpoint.npz"), _summary(out)
+    assert summary["status"] == "ok" and meta["t"] == pytest.approx(summary["sim_time"])

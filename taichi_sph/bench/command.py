@@ -139,7 +139,9 @@ def gpu_name() -> str | None:
 
 # --- command line -----------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="taichi_sph bench", description=__doc__.split("\n\n")[0])
+    from ..args import Parser, number
+
+    p = Parser(prog="taichi_sph bench", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--quick", action="store_true", help="the coarse sweep, about 8 minutes on a 2-core CPU (default: the full one)"
     )
@@ -150,10 +152,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replot", type=Path, metavar="DIR", help="redraw the charts from DIR/bench.json and exit")
     p.add_argument("--perf", action="store_true", help="throughput: the dam breaks beside SPlisHSPlasH 2.19")
     p.add_argument(
-        "--threads", type=int, metavar="N", help="--perf: CPU threads (default: Taichi's, every core); 1 for scaling"
+        "--threads",
+        type=number(int, 1, 4096, low_ok=True),
+        metavar="N",
+        help="--perf: CPU threads (default: Taichi's, every core); 1 for scaling",
     )
-    p.add_argument("--steps", type=int, default=200, help="--perf: timed steps per case (after 20 warm-up steps)")
-    p.add_argument("--sim-time", type=float, metavar="S", help="--perf: time each case's first S simulated s whole")
+    p.add_argument(
+        "--steps",
+        type=number(int, 1, 10**8, low_ok=True),
+        default=200,
+        help="--perf: timed steps per case (after 20 warm-up steps)",
+    )
+    p.add_argument("--sim-time", type=number(), metavar="S", help="--perf: time each case's first S simulated s whole")
     p.add_argument(
         "--cases", metavar="CASES", help="--perf: comma-separated subset of 2d_5k,2d_20k,3d_21k,3d_101k,3d_200k,3d_1m"
     )
@@ -175,11 +185,25 @@ def prepare_out(out: Path | None, force: bool) -> Path:
 def parse_groups(text: str | None) -> tuple[str, ...]:
     from ..args import InputError
 
-    groups = tuple(g.strip() for g in text.split(",")) if text else GROUPS
-    unknown = [g for g in groups if g not in GROUPS]
+    groups = tuple(g.strip() for g in text.split(",")) if text is not None else GROUPS
+    unknown = [g or "''" for g in groups if g not in GROUPS]
     if unknown:
         raise InputError(f"--only {text}: unknown group {', '.join(unknown)} (known: {', '.join(GROUPS)})")
     return groups
+
+
+def parse_cases(text: str | None) -> tuple[str, ...] | None:
+    """``--cases``: the perf cases named, None for the default set."""
+    from ..args import InputError
+    from .perf import CASES
+
+    if text is None:
+        return None
+    cases = tuple(c.strip() for c in text.split(","))
+    unknown = [c or "''" for c in cases if c not in CASES]
+    if unknown:
+        raise InputError(f"--cases {text}: unknown case {', '.join(unknown)} (known: {', '.join(CASES)})")
+    return cases
 
 
 def run_validation(plan: Plan, groups: tuple[str, ...], out: Path, arch: str) -> dict:
@@ -206,17 +230,10 @@ def run_perf_mode(args, out: Path, arch: str) -> int:
     import csv
     import json
 
-    from ..args import InputError
     from . import perf
 
     cases = perf.QUICK_CASES if args.quick else tuple(c for c in perf.CASES if arch != "cpu" or c not in perf.GPU_CASES)
-    if args.cases:
-        cases = tuple(c.strip() for c in args.cases.split(","))
-        unknown = [c for c in cases if c not in perf.CASES]
-        if unknown:
-            raise InputError(
-                f"--cases {args.cases}: unknown case {', '.join(unknown)} (known: {', '.join(perf.CASES)})"
-            )
+    cases = parse_cases(args.cases) or cases
     rows = perf.run_perf(cases, steps=args.steps, sim_time=args.sim_time)
     for row in rows:
         row["cpu_threads"] = args.threads or os.cpu_count()
@@ -250,20 +267,33 @@ def _short(v):
     return v
 
 
+def read_bench_json(path: Path) -> dict:
+    """``--replot``'s input: a bench.json with its rows, else a one-line InputError."""
+    import json
+
+    from ..args import InputError
+
+    try:
+        results = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not JSON ({exc})") from None
+    if not (isinstance(results, dict) and isinstance(results.get("rows"), list)):
+        raise InputError(f"{path}: not a bench.json (no list of rows)")
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     from ..args import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError
     from ..backend import init_taichi, resolve_arch
 
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         if args.replot:
-            import json
-
-            results = json.loads((args.replot / "bench.json").read_text())
-            report(results, args.replot)
+            report(read_bench_json(args.replot / "bench.json"), args.replot)
             return EXIT_OK
         plan = PLANS["quick" if args.quick else "full"]
         groups = parse_groups(args.only)
+        parse_cases(args.cases)
         arch = resolve_arch(args.arch)
         out = prepare_out(args.out, args.force)
     except (InputError, SceneError, OSError, ValueError) as exc:

@@ -30,7 +30,8 @@ def _pairs(source: str, *keys: str) -> dict:
 
 
 PEER = _pairs("target", "wall_s_per_sim_s", "particle_steps_per_s")  # (wall s per simulated s, particle-steps/s)
-TIMED_ON = max(_TABLES["timed"].values(), key=lambda r: r["date"])  # machine and date of the newest timing
+# machine and date of the newest timing: of the newest date, the last listed
+TIMED_ON = max(reversed(list(_TABLES["timed"].values())), key=lambda r: r["date"])
 PEER_HERE = {  # that timing's rows: the peer timed in turn with taichi_sph on one machine
     (case, solver): (r["wall_s_per_sim_s"], r["particle_steps_per_s"])
     for (case, solver, date, machine), r in _TABLES["timed"].items()
