@@ -101,7 +101,10 @@ def flag_overrides(args) -> tuple[dict, dict]:
     for flag, key in FLAG_KEYS.items():
         value = getattr(args, flag, None)
         if value is not None:
-            overrides[key], labels[key] = value, f"--{flag.replace('_', '-')}"
+            name = f"--{flag.replace('_', '-')}"
+            if key in overrides and overrides[key] != value:  # else the --set value would go unchecked
+                raise InputError(f"{name} {value} and --set {key}={overrides[key]} disagree")
+            overrides[key], labels[key] = value, name
     return overrides, labels
 
 

@@ -300,8 +300,13 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
         if key in SECTIONS:
             values[key] = _build(SECTIONS[key], value, key, source, dim, where)
         elif key == "block":
-            if not isinstance(value, list) or not value:
+            if not isinstance(value, list) or not value or not all(isinstance(t, dict) for t in value):
                 raise SceneError(f"{source}: block: use one or more [[block]] tables")
+            for k, table in enumerate(value):
+                if missing := [key for key in ("min", "max") if key not in table]:
+                    raise SceneError(
+                        f"{where(f'block[{k}]')}: missing {', '.join(missing)} (each [[block]] sets min, max)"
+                    )
             values["blocks"] = tuple(_build(Block, b, f"block[{k}]", source, dim, where) for k, b in enumerate(value))
         elif key in ARRAYS:
             values[f"{key}s"] = _tables(key, value, source, dim, where)

@@ -38,7 +38,7 @@ BAD = [  # scene keys, the text the one line must contain
     ({"obstacle": [{"min": [0.4, -0.1], "max": [0.6, 0.2]}]}, "obstacle[0]: [-0.1, 0.2] on axis 1 is outside"),
     # default radius 5 mm, 2 layers: walls are 0.02 m deep
     ({"obstacle": [{"min": [0.4, 0.0], "max": [0.41, 0.2]}]}, "obstacle[0]: 0.01 m thick on axis 0, thinner than"),
-    ({"obstacle": [{"min": [0.6, 0.0], "max": [0.4, 0.2]}]}, "obstacle[0]: -0.2 m thick on axis 0"),
+    ({"obstacle": [{"min": [0.6, 0.0], "max": [0.4, 0.2]}]}, "obstacle[0]: min 0.6 >= max 0.4 on axis 0"),
     ({"obstacle": [{"min": [0.4, 0.0]}]}, "obstacle[0]: missing max (each [[obstacle]] sets min, max)"),
     ({"obstacle": [{"min": [0.4, 0.0], "max": [0.6, 0.2, 0.1]}]}, "obstacle[0].max: expected 2 components"),
     ({"obstacle": [{"min": [0.4, 0.0], "max": [0.6, 0.2], "kind": "box"}]}, "obstacle[0].kind: unknown key"),

@@ -91,6 +91,10 @@ BAD = [  # argv with {tmp} for the test folder, text the one line must contain
     (["--resume", "{tmp}/run"], "unreadable checkpoint"),
     (["dam_break_2d", "--resume", "{tmp}/run"], "unreadable checkpoint"),  # the flags are compared with it
     (["dam_break_2d", "--resume", "{tmp}/run", "--screenshot", "x.png"], "--screenshot: not with --resume"),
+    (
+        ["dam_break_2d", "--particle-radius", "0.02", "--set", "particles.radius=nan"],
+        "--particle-radius 0.02 and --set particles.radius=nan disagree",
+    ),
     (["dam_break", "--particle-radius", "1e-10"], "more than the 2,147,483,648 a Taichi field can index"),
     (["dam_break_2d", "--screenshot", "{tmp}/nodir/s.png"], "folder {tmp}/nodir does not exist or is not writable"),
     (["dam_break_2d", "--screenshot", "{tmp}/s.jpg"], "--screenshot {tmp}/s.jpg: expected a .png path"),

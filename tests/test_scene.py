@@ -71,6 +71,7 @@ BAD = [
     ({"wcsph": {"neighbor_skin": 1e6}}, "wcsph.neighbor_skin"),
     ({"block": [{"min": [0.5, 0.0], "max": [0.1, 0.5]}]}, "block[0]: min 0.5 >= max 0.1 on axis 0"),
     ({"obstacle": [{"min": [1.5, 0.0], "max": [1.2, 0.2]}]}, "obstacle[0]: min 1.5 >= max 1.2 on axis 0"),
+    ({"block": [{"max": [0.5, 0.5]}]}, "block[0]: missing min (each [[block]] sets min, max)"),
     ({"dim": 4}, "dim"),
     ({"solver": "sph"}, "solver"),
     ({"wibble": 1}, "wibble"),
