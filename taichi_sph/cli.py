@@ -279,6 +279,8 @@ def _main(args) -> int:
     check_resources(scene, scene.solver, f64, arch, args.max_particles, out, checkpoints=checkpoints)
     window = not args.headless and display_available() and not (args.resume or args.checkpoint_every)
     if args.screenshot is not None:
+        if unused := [f"--{f.replace('_', '-')}" for f in ("out", "checkpoint_every", "format") if getattr(args, f)]:
+            raise InputError(f"--screenshot writes one PNG and no run folder: not with {', '.join(unused)}")
         check_screenshot_path(Path(args.screenshot))
     if window or args.screenshot:  # writes no run folder
         try:

@@ -164,10 +164,10 @@ def _check_probes(scene: Scene, at) -> None:
     seen = set()
     for k, probe in enumerate(scene.probes):
         name = probe.name
-        if not name or name != name.strip() or name == "t" or any(c in name for c in ",\"'\r\n"):
+        if not name or name != name.strip() or name == "t" or any(c in name for c in ",\"'") or not name.isprintable():
             raise SceneError(
                 f"{at(f'probe[{k}].name')}: {name!r} cannot name a probes.csv column "
-                "(non-empty, not 't', no commas, quotes, line breaks or surrounding spaces)"
+                "(non-empty, not 't', no commas, quotes, control characters or surrounding spaces)"
             )
         if name in seen:
             raise SceneError(f"{at(f'probe[{k}].name')}: duplicate probe name {name!r}")

@@ -129,6 +129,8 @@ BAD = [  # [[probe]] tables, the text the one line must contain
     ([{"name": "P1", "kind": "height"}], "probe[0]: missing position"),
     ([_probe(name="a,b")], "probe[0].name: 'a,b' cannot name a probes.csv column"),
     ([_probe(name="t")], "probe[0].name: 't' cannot name a probes.csv column"),
+    ([_probe(name="P\x001")], "probe[0].name: 'P\\x001' cannot name a probes.csv column"),
+    ([_probe(name="P\t1")], "probe[0].name: 'P\\t1' cannot name a probes.csv column"),
     ([_probe(colour="red")], "probe[0].colour: unknown key"),
     (_probe(), "probe: use one or more [[probe]] tables"),
 ]

@@ -98,6 +98,7 @@ BAD = [  # argv with {tmp} for the test folder, text the one line must contain
     (["dam_break", "--particle-radius", "1e-10"], "more than the 2,147,483,648 a Taichi field can index"),
     (["dam_break_2d", "--screenshot", "{tmp}/nodir/s.png"], "folder {tmp}/nodir does not exist or is not writable"),
     (["dam_break_2d", "--screenshot", "{tmp}/s.jpg"], "--screenshot {tmp}/s.jpg: expected a .png path"),
+    (["dam_break_2d", "--screenshot", "{tmp}/s.png", "--format", "vtk"], "no run folder: not with --format"),
 ]
 
 
