@@ -303,7 +303,7 @@ def check_screenshot_path(path: Path) -> None:
     """Before the run: the PNG's folder exists and is writable, and the path is no folder."""
     import os
 
-    where = path.parent if str(path.parent) else Path(".")
+    where = path.parent  # "." for a bare file name
     if path.suffix.lower() != ".png":
         raise InputError(f"--screenshot {path}: expected a .png path")
     if path.is_dir():

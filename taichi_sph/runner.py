@@ -29,7 +29,8 @@ from .checkpoint import CHECKPOINT, RUN_FILE, save_checkpoint
 from .io import FrameWriter, OutputError, atomic_write, frame_arrays, write_json
 
 PROBES_FILE = "probes.csv"  # written by probes.ProbeLog, for a scene with probes
-STALE_STATE = (CHECKPOINT, "last_good.npz", "diverged_state.npz")  # a fresh run removes an earlier run's
+LAST_GOOD, DIVERGED_STATE = "last_good.npz", "diverged_state.npz"  # written when a run diverges
+STALE_STATE = (CHECKPOINT, LAST_GOOD, DIVERGED_STATE)  # a fresh run removes an earlier run's
 PROBE_UNITS = {"pressure": "Pa", "height": "m"}
 
 
@@ -237,10 +238,10 @@ class HeadlessRun:
         written, or for a resumed run that diverged before its first frame the checkpoint
         it resumed from (every step up to either passed the health check)."""
         w, sim = self.writer, self.sim
-        self._save_npz("diverged_state.npz", frame_arrays(sim))
+        self._save_npz(DIVERGED_STATE, frame_arrays(sim))
         if w.last is not None:
-            last_good = {"t": float(w.last["t"]), "frame": w.last_path.name, "file": "last_good.npz"}
-            self._save_npz("last_good.npz", w.last)
+            last_good = {"t": float(w.last["t"]), "frame": w.last_path.name, "file": LAST_GOOD}
+            self._save_npz(LAST_GOOD, w.last)
             what = "last good frame"
         else:
             from .checkpoint import CHECKPOINT

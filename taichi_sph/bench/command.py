@@ -182,28 +182,27 @@ def prepare_out(out: Path | None, force: bool) -> Path:
     return out
 
 
-def parse_groups(text: str | None) -> tuple[str, ...]:
+def _subset(flag: str, text: str | None, known, noun: str) -> tuple[str, ...] | None:
+    """The comma-separated names of ``flag`` (None where it is not given), each in ``known``."""
     from ..args import InputError
 
-    groups = tuple(g.strip() for g in text.split(",")) if text is not None else GROUPS
-    unknown = [g or "''" for g in groups if g not in GROUPS]
-    if unknown:
-        raise InputError(f"--only {text}: unknown group {', '.join(unknown)} (known: {', '.join(GROUPS)})")
-    return groups
+    if text is None:
+        return None
+    names = tuple(n.strip() for n in text.split(","))
+    if unknown := [n or "''" for n in names if n not in known]:
+        raise InputError(f"{flag} {text}: unknown {noun} {', '.join(unknown)} (known: {', '.join(known)})")
+    return names
+
+
+def parse_groups(text: str | None) -> tuple[str, ...]:
+    return _subset("--only", text, GROUPS, "group") or GROUPS
 
 
 def parse_cases(text: str | None) -> tuple[str, ...] | None:
     """``--cases``: the perf cases named, None for the default set."""
-    from ..args import InputError
     from .perf import CASES
 
-    if text is None:
-        return None
-    cases = tuple(c.strip() for c in text.split(","))
-    unknown = [c or "''" for c in cases if c not in CASES]
-    if unknown:
-        raise InputError(f"--cases {text}: unknown case {', '.join(unknown)} (known: {', '.join(CASES)})")
-    return cases
+    return _subset("--cases", text, CASES, "case")
 
 
 def run_validation(plan: Plan, groups: tuple[str, ...], out: Path, arch: str) -> dict:
@@ -225,15 +224,17 @@ def run_validation(plan: Plan, groups: tuple[str, ...], out: Path, arch: str) ->
     return bench.results()
 
 
-def run_perf_mode(args, out: Path, arch: str) -> int:
+def run_perf_mode(args, cases: tuple[str, ...] | None, out: Path, arch: str) -> int:
     """``--perf``: perf.json, perf.csv and scaling.png in ``out``."""
     import csv
     import json
 
     from . import perf
 
-    cases = perf.QUICK_CASES if args.quick else tuple(c for c in perf.CASES if arch != "cpu" or c not in perf.GPU_CASES)
-    cases = parse_cases(args.cases) or cases
+    default = (
+        perf.QUICK_CASES if args.quick else tuple(c for c in perf.CASES if arch != "cpu" or c not in perf.GPU_CASES)
+    )
+    cases = cases or default
     rows = perf.run_perf(cases, steps=args.steps, sim_time=args.sim_time)
     for row in rows:
         row["cpu_threads"] = args.threads or os.cpu_count()
@@ -293,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_OK
         plan = PLANS["quick" if args.quick else "full"]
         groups = parse_groups(args.only)
-        parse_cases(args.cases)
+        cases = parse_cases(args.cases)
         arch = resolve_arch(args.arch)
         out = prepare_out(args.out, args.force)
     except (InputError, SceneError, OSError, ValueError) as exc:
@@ -302,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     arch = init_taichi(arch, cpu_threads=args.threads)
     try:
         if args.perf:
-            return run_perf_mode(args, out, arch)
+            return run_perf_mode(args, cases, out, arch)
         results = run_validation(plan, groups, out, arch)
     except KeyboardInterrupt:
         print(f"taichi_sph bench: interrupted; the runs so far are in {out}/bench.json", file=sys.stderr)
