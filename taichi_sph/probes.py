@@ -1,16 +1,22 @@
 """Probes: pressure and free-surface height at fixed points, and ``probes.csv``.
 
-A **pressure** probe at x reads the Shepard-normalised kernel average of the fluid
-pressure (Shepard 1968), over the fluid particles j within the support of x:
+A **pressure** probe at x reads the Shepard-normalised kernel average (Shepard 1968) of
+the fluid pressure carried to x with its hydrostatic part, over the fluid particles j
+within the support of x, as the wall particles' pressure is (Adami, Hu & Adams 2012,
+eq. 27):
 
-    p(x) = sum_j p_j W(|x - x_j|) / sum_j W(|x - x_j|),   0 when no particle is that near.
+    p(x) = max(0, sum_j (p_j + rho_j g . (x - x_j)) W(|x - x_j|) / sum_j W(|x - x_j|)),
+    0 when no particle is that near.
 
 Dividing by the kernel sum makes the reading an average, so a probe on a wall face,
 where the wall cuts the kernel and only the fluid on one side contributes, reads the
-pressure of the first rows of fluid rather than a truncated sum. With support 4r and
-lattice spacing 2r, the rows at r and 3r from the face contribute, weighted to a mean
-distance of about r: on the floor under still water of depth H the exact hydrostatic
-field would read rho0 g (H - r), not rho0 g H.
+pressure of the first rows of fluid rather than a truncated sum; the hydrostatic term
+carries each row's pressure to the face. Without it (``output.probe_pressure =
+"shepard"``: the plain average of p_j, as a gauge of DualSPHysics reads), the rows at r
+and 3r from the face (support 4r) average to a mean distance of about r, and on the
+floor under still water of depth H the exact field reads rho0 g (H - r), -2.1 % at
+r = 10 mm and H = 0.5 m; carried, the exact field reads rho0 g H, and the probe reads
+the fluid's own error. In a linear field away from walls the term averages to zero.
 
 A **height** probe reads the free-surface height above the floor (y = 0) at the probe's
 horizontal position (x in 2D, x and z in 3D; its vertical coordinate is not used): the
@@ -27,8 +33,6 @@ every probe at once): blocks of particles, one thread per block and probe, then 
 blocks' partial sums in block order, one thread per probe. The height is a maximum,
 exact in any order. So the same run writes the same probes.csv, bit for bit.
 """
-
-from __future__ import annotations
 
 import math
 import os
@@ -62,6 +66,8 @@ class ProbeSet:
         self.count = len(probes)
         self.dim = state.dim
         self.state, self.W = state, solver.W
+        self.solver, self.gravity = solver, solver.gravity
+        self.carried = solver.scene.output.probe_pressure == "carried"
         self.n_fluid = solver.n_fluid
         self.support = solver.support
         self.radius = solver.radius
@@ -76,16 +82,16 @@ class ProbeSet:
         self.kind.from_numpy(np.array([KIND_CODES[p.kind] for p in probes], dtype=np.int32))
 
     def sample(self) -> np.ndarray:
-        self._sample()
+        self._sample(self.solver.gravity_scale)
         return self.value.to_numpy()
 
     @ti.kernel
-    def _sample(self):
+    def _sample(self, g_scale: float):
         for b, q in ti.ndrange(self.n_blocks, self.count):
             acc = ti.Vector([0.0, 0.0, EMPTY])
             for j in range(b * self.block, ti.min((b + 1) * self.block, self.n_fluid)):
                 if self.kind[q] == 0:
-                    acc += self._pressure_term(q, j)
+                    acc += self._pressure_term(q, j, g_scale)
                 else:
                     acc[2] = ti.max(acc[2], self._top_term(q, j))
             self.partial[b, q] = acc
@@ -97,15 +103,22 @@ class ProbeSet:
                 acc[1] += part[1]
                 acc[2] = ti.max(acc[2], part[2])
             pressure = ti.select(acc[1] > 0.0, acc[0] / ti.max(acc[1], 1e-30), 0.0)
+            if ti.static(self.carried):  # (as the walls' pressure: a point above the surface reads 0)
+                pressure = ti.max(pressure, 0.0)
             height = ti.select(acc[2] > EMPTY, acc[2] + self.radius, 0.0)
             self.value[q] = ti.select(self.kind[q] == 0, pressure, height)
 
     @ti.func
-    def _pressure_term(self, q, j):
-        """(p_j W, W, -) of fluid particle j for pressure probe q."""
-        r = (self.state.x[j] - self.position[q]).norm()
+    def _pressure_term(self, q, j, g_scale):
+        """((p_j + rho_j g . (x_q - x_j)) W, W, -) of fluid particle j for pressure probe q,
+        g the step's gravity (ramped: g_scale); (p_j W, W, -) for the plain average."""
+        r_qj = self.position[q] - self.state.x[j]
+        r = r_qj.norm()
         w = ti.select(r < self.support, self.W.value(r), 0.0)
-        return ti.Vector([self.state.p[j] * w, w, 0.0])
+        p = self.state.p[j]
+        if ti.static(self.carried):
+            p += g_scale * self.state.rho[j] * self.gravity.dot(r_qj)
+        return ti.Vector([p * w, w, 0.0])
 
     @ti.func
     def _top_term(self, q, j):

@@ -43,6 +43,7 @@ CHOICES = {
     ("wcsph", "density"): ("summation", "continuity"),
     ("pcisph", "error_measure"): ("mean", "max"),
     ("output", "format"): FRAME_FORMATS,
+    ("output", "probe_pressure"): ("carried", "shepard"),
     ("probe", "kind"): PROBE_KINDS,
     ("", "solver"): SOLVERS,
 }
@@ -333,7 +334,7 @@ def parse_scene(data: dict, name: str, source: str, overrides: dict | None = Non
 
 def scene_to_data(scene: Scene) -> dict:
     """The TOML-shaped dict of a scene (``parse_scene`` inverts it); for checkpoints.
-    ``output.probe_dt`` is left out of a scene without probes while it is the default,
+    ``output.probe_dt`` and ``probe_pressure`` are left out of a scene without probes while they are the defaults,
     so such a scene's checkpoints and run identity are those of versions before probes."""
 
     def table(obj) -> dict:
@@ -349,8 +350,10 @@ def scene_to_data(scene: Scene) -> dict:
     data["block"] = [table(b) for b in scene.blocks]
     if scene.probes:
         data["probe"] = [table(p) for p in scene.probes]
-    elif scene.output.probe_dt == Output.probe_dt:  # a scene without probes keeps the data it had before them
-        del data["output"]["probe_dt"]
+    else:  # a scene without probes keeps the data it had before them while they are the defaults
+        for key in ("probe_dt", "probe_pressure"):
+            if getattr(scene.output, key) == getattr(Output(), key):
+                del data["output"][key]
     if scene.obstacles:  # (a scene without keeps the data, and run identity, it had before them)
         data["obstacle"] = [table(o) for o in scene.obstacles]
     return data

@@ -148,6 +148,9 @@ class PCISPH:
 class Output:
     format: str = "npz"  # frame files: "npz" | "ply" | "vtk" (.vtp frames, frames.pvd, walls.vtp)
     probe_dt: float = 1e-3  # s of simulated time between rows of probes.csv
+    # a pressure probe's reading: "carried", each particle's pressure carried to the point
+    # with its hydrostatic part (as the walls' is), or "shepard", the plain kernel average
+    probe_pressure: str = "carried"
 
 
 @dataclass(frozen=True)

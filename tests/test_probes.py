@@ -22,6 +22,7 @@ import pytest
 from helpers import settled_probes
 
 from taichi_sph import cli, memory
+from taichi_sph.probes import ProbeSet
 from taichi_sph.runner import PROBES_FILE, HeadlessRun
 from taichi_sph.scene import SceneError, load_scene, parse_scene, scene_to_data
 from taichi_sph.scene_files import SCENES_DIR
@@ -36,7 +37,11 @@ SETTLED = (1.0, 1.5)  # s, the window the readings are averaged over (gravity is
 
 
 def _still_water_with_probes():
+    """still_water_2d with the wall-pressure scene's kernel, Wendland's C2 at support 6r
+    (dam_break_buchner), whose field is within 1 % of hydrostatic (test_wendland)."""
     data = tomllib.loads((SCENES_DIR / "still_water_2d.toml").read_text())
+    data["particles"]["support_factor"] = 6.0
+    data.setdefault("physics", {})["kernel"] = "wendland_c2"
     probes = [{"name": f"F{k}", "kind": "pressure", "position": [x, 0.0]} for k, x in enumerate(XS)]
     probes += [{"name": f"M{k}", "kind": "pressure", "position": [x, MID]} for k, x in enumerate(XS)]
     probes += [{"name": f"H{k}", "kind": "height", "position": [x, 0.3]} for k, x in enumerate(XS)]
@@ -57,19 +62,23 @@ def _kind(sim, prefix: str) -> np.ndarray:
 
 def test_probes_are_the_shepard_average_and_the_column_top(still):
     """The kernel's readings equal the definitions evaluated in numpy on the same state:
-    p = sum_j p_j W_j / sum_j W_j (cubic spline of support 4r), and the highest fluid
-    particle with >= 3 fluid neighbours within 2r of the probe's x, plus r."""
+    p = max(0, sum_j (p_j + rho_j g . (x - x_j)) W_j / sum_j W_j) (Wendland's C2 of support
+    6r), and the highest fluid particle with >= 3 fluid neighbours within 2r of the
+    probe's x, plus r."""
     sim, probes, _ = still
     got = probes.sample()
     n, r, h = sim.state.n_fluid, sim.scene.particles.radius, sim.solver.support
     x, p = sim.state.x.to_numpy()[:n].astype(np.float64), sim.state.p.to_numpy()[:n].astype(np.float64)
+    rho = sim.state.rho.to_numpy()[:n].astype(np.float64)
+    g = np.array(sim.scene.gravity) * sim.solver.gravity_scale
     nb = sim.state.n_neighbors.to_numpy()[:n]
     for k, probe in enumerate(sim.scene.probes):
         if probe.kind == "pressure":
             d = np.linalg.norm(x - np.array(probe.position), axis=1)
             q = d / h
-            w = np.where(q <= 0.5, 6 * (q**3 - q**2) + 1, 2 * np.maximum(1 - q, 0) ** 3) * (d < h)
-            expected = (w * p).sum() / w.sum() if w.sum() > 0 else 0.0
+            w = np.maximum(1 - q, 0) ** 4 * (1 + 4 * q) * (d < h)
+            carried = p + rho * ((np.array(probe.position) - x) @ g)
+            expected = max((w * carried).sum() / w.sum(), 0.0) if w.sum() > 0 else 0.0
             assert got[k] == pytest.approx(expected, rel=1e-5, abs=1e-3), probe
         else:
             column = (np.abs(x[:, 0] - probe.position[0]) <= 2 * r) & (nb >= 3)
@@ -78,25 +87,49 @@ def test_probes_are_the_shepard_average_and_the_column_top(still):
     assert np.array_equal(probes.sample(), got)  # the same state, the same bits
 
 
+def test_shepard_probes_read_the_plain_average(still):
+    """``output.probe_pressure = "shepard"`` reads p = sum_j p_j W_j / sum_j W_j on the same
+    state. On the floor that is the first rows' pressure: below the carried reading by
+    rho0 g times their kernel-weighted height, 2-3 % of rho0 g H here (r = 0.01 m, H = 0.5 m)."""
+    sim, carried_probes, _ = still
+    scene = sim.solver.scene
+    sim.solver.scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, probe_pressure="shepard"))
+    try:
+        plain_probes = ProbeSet(scene.probes, sim.solver, sim.state)
+    finally:
+        sim.solver.scene = scene
+    plain, carried = plain_probes.sample(), carried_probes.sample()
+    n, h = sim.state.n_fluid, sim.solver.support
+    x, p = sim.state.x.to_numpy()[:n].astype(np.float64), sim.state.p.to_numpy()[:n].astype(np.float64)
+    for k, probe in enumerate(scene.probes):
+        if probe.kind == "pressure":
+            q = np.linalg.norm(x - np.array(probe.position), axis=1) / h
+            w = np.maximum(1 - q, 0) ** 4 * (1 + 4 * q) * (q < 1)
+            expected = (w * p).sum() / w.sum() if w.sum() > 0 else 0.0
+            assert plain[k] == pytest.approx(expected, rel=1e-5, abs=1e-3), probe
+    floor = _kind(sim, "F")
+    shortfall = (carried[floor] - plain[floor]).mean() / (RHO0 * G * DEPTH)
+    assert 0.02 < shortfall < 0.03, f"{sim.solver_name}: the plain average reads {100 * shortfall:.2f} % below"
+
+
 def test_floor_probes_read_rho0_g_H(still):
     """Pressure probes on the floor of still water, averaged along the floor and over
-    [1.0, 1.5] s, read rho0 g H within 1.5 %. Two errors of about 2 % add there: the
-    probe on the face averages the first rows, which for an exactly hydrostatic field
-    reads rho0 g (H - r), -2.1 % at r = 0.01 m, H = 0.5 m (computed on the settled
-    particles); and the fluid's own pressure near the floor is 1-2 % above hydrostatic.
-    Measured: WCSPH -0.1 %, PCISPH -1.1 % (the issue's 1 % is met by WCSPH only). One
-    probe alone strays further with WCSPH's particle noise: -3.3 % to +6.6 % along the
-    floor (PCISPH -1.7 % to +0.1 %)."""
+    SETTLED, read rho0 g H within 1 %. The probe carries each row's pressure down to the
+    face with its hydrostatic part (Adami et al. 2012, eq. 27), so an exactly hydrostatic
+    field reads rho0 g H, and the reading is the fluid's own error near the floor.
+    Measured: WCSPH +0.4 %, PCISPH +0.5 %, every probe along the floor within 0.1 % of
+    that mean. (The plain Shepard average read rho0 g (H - r) on the exact field, -2.1 %
+    at 4r; with the cubic spline at 4r the field itself is about 2 % high near the floor.)"""
     sim, _, mean = still
     floor = mean[_kind(sim, "F")]
     error = floor.mean() / (RHO0 * G * DEPTH) - 1
-    assert abs(error) < 0.015, f"{sim.solver_name}: floor probes {100 * error:+.2f} % from rho0 g H"
+    assert abs(error) < 0.01, f"{sim.solver_name}: floor probes {100 * error:+.2f} % from rho0 g H"
 
 
 def test_mid_depth_probes_read_the_hydrostatic_pressure(still):
     """Away from walls the kernel is whole, and a linear field's Shepard average at the
     probe is the field there: the probes at y = H / 2 read rho0 g (H - y) within 1 %
-    (measured, averaged along x and over [1.0, 1.5] s: WCSPH +0.2 %, PCISPH +0.4 %)."""
+    (measured, averaged along x and over [1.0, 1.5] s: WCSPH +0.1 %, PCISPH +0.2 %)."""
     sim, _, mean = still
     mid = mean[_kind(sim, "M")]
     error = mid.mean() / (RHO0 * G * (DEPTH - MID)) - 1
@@ -105,7 +138,7 @@ def test_mid_depth_probes_read_the_hydrostatic_pressure(still):
 
 def test_height_probes_read_the_depth(still):
     """Every height probe reads H within a particle radius, averaged over [1.0, 1.5] s and
-    at the last step (measured: 0.497-0.502 m for H = 0.5 m; the settled layer is about
+    at the last step (measured: 0.497-0.498 m for H = 0.5 m; the settled layer is about
     0.5 % compressed)."""
     sim, probes, mean = still
     r = sim.scene.particles.radius
@@ -153,6 +186,10 @@ def test_bad_probe_dt_and_a_bad_probe_file_are_exit_2(tmp_path, capsys, monkeypa
     for argv, expected in (
         ([str(bad)], "probe[0].position: 9.0 on axis 0 is outside the tank [0, 2.0]"),
         (["dam_break_2d", "--set", "output.probe_dt=0"], "--set output.probe_dt: must be > 0, got 0"),
+        (
+            ["dam_break_buchner", "--set", "output.probe_pressure=raw"],
+            "--set output.probe_pressure: 'raw' is not one of carried, shepard",
+        ),
     ):
         assert cli.main([*argv, "--headless"]) == cli.EXIT_INPUT
         err = capsys.readouterr().err
@@ -165,11 +202,14 @@ def test_a_scene_without_probes_keeps_its_data_and_writes_no_file(tmp_path):
     scene with probes round-trips through checkpoints and summary.json's scene_parameters."""
     scene = load_scene("dam_break_2d")
     data = scene_to_data(scene)
-    assert "probe" not in data and "probe_dt" not in data["output"]
+    assert "probe" not in data and "probe_dt" not in data["output"] and "probe_pressure" not in data["output"]
     assert parse_scene(data, scene.name, "x") == scene
     probed = _still_water_with_probes()
-    again = parse_scene(scene_to_data(probed), probed.name, "x", {"output.probe_dt": 0.004})
+    again = parse_scene(
+        scene_to_data(probed), probed.name, "x", {"output.probe_dt": 0.004, "output.probe_pressure": "shepard"}
+    )
     assert again.probes == probed.probes and again.output.probe_dt == 0.004
+    assert again.output.probe_pressure == "shepard"
     from taichi_sph.viewer.session import scene_from_parameters  # how `view` reads summary.json
 
     assert scene_from_parameters(json.loads(json.dumps(dataclasses.asdict(probed))), probed.name) == probed
