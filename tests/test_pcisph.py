@@ -9,6 +9,7 @@ import pytest
 from taichi_sph.checkpoint import load_checkpoint, save_checkpoint
 from taichi_sph.scene import load_scene
 from taichi_sph.simulation import Simulation
+from taichi_sph.solvers.pcisph import RECOVER_STEPS
 
 
 def cubic_spline_grad(r_vec, h, dim):
@@ -177,11 +178,12 @@ def test_dam_break_survives_the_corner_impact(default_run):
 
 
 def test_a_diverging_loop_is_redone_with_half_the_relaxation(tmp_path):
-    """In 3D at support 6r the paper's delta overshoots: the lattice's worst mode grows
-    3.7x an iteration (docs/methods.md, PCISPH). The first solve whose error grew to more
-    than twice its start over its loop is redone at the same dt with delta halved; the
-    run keeps that and goes on converging (measured: one redo, 3.25 iterations a step to t = 0.2 s; with delta
-    whole the run diverged at step 10)."""
+    """In 3D at support 6r the paper's delta overshoots on the column's first steps: the
+    lattice's worst mode grows 3.7x an iteration (docs/methods.md, PCISPH). The first solve
+    whose error grew to more than twice its start over its loop is redone at the same dt
+    with delta halved (measured: step 5; with delta whole the run diverged at step 10).
+    After RECOVER_STEPS steps without a redo delta is whole again, and the stirred column
+    converges with it (measured: from step 55 to 400 no redo, 3.1 iterations a step)."""
     scene = load_scene("dam_break", {"particles.radius": 0.025, "particles.support_factor": 6.0})
     sim = Simulation(scene, solver="pcisph")
     sim.run(0.03)  # raises Diverged on a failed health check
@@ -193,8 +195,16 @@ def test_a_diverging_loop_is_redone_with_half_the_relaxation(tmp_path):
     for run in (sim, resumed):
         run.run(0.05)
     assert np.array_equal(sim.state.fluid("x"), resumed.state.fluid("x"))
+    assert sim.solver.relaxation == 0.5 and sim.solver.calm_steps < RECOVER_STEPS
+    retries = sim.summary()["pcisph_retries"]
+    while sim.solver.calm_steps > 0:  # to the step that doubles delta back
+        sim.step()
     s = sim.summary()
-    assert s["pcisph_relaxation"] == 0.5 and s["pcisph_retries"] >= 1
+    assert s["pcisph_relaxation"] == 1.0 and s["pcisph_retries"] == retries >= 1
+    assert sim.solver.raised and sim.solver.recover_after == RECOVER_STEPS
+    sim.run(sim.t + 0.02)  # whole delta holds on the stirred column
+    s = sim.summary()
+    assert s["pcisph_relaxation"] == 1.0 and s["pcisph_retries"] == retries
     assert s["pcisph_nonconverged_steps"] == 0 and s["density_error_step_max_avg_pct"] < 1.0
 
 

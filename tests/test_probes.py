@@ -46,6 +46,8 @@ def _still_water_with_probes():
     probes += [{"name": f"M{k}", "kind": "pressure", "position": [x, MID]} for k, x in enumerate(XS)]
     probes += [{"name": f"H{k}", "kind": "height", "position": [x, 0.3]} for k, x in enumerate(XS)]
     probes += [{"name": "air", "kind": "pressure", "position": [0.5, 0.75]}]  # far above the surface
+    # just above it: the rows below carry to a negative pressure there, read as 0
+    probes += [{"name": "above", "kind": "pressure", "position": [0.5, DEPTH + 0.03]}]
     data["probe"] = probes
     return parse_scene(data, "still_water_2d", "still_water_2d.toml")
 
@@ -60,7 +62,7 @@ def _kind(sim, prefix: str) -> np.ndarray:
     return np.array([k for k, p in enumerate(sim.scene.probes) if p.name.rstrip("0123456789") == prefix])
 
 
-def test_probes_are_the_shepard_average_and_the_column_top(still):
+def test_probes_are_the_carried_average_and_the_column_top(still):
     """The kernel's readings equal the definitions evaluated in numpy on the same state:
     p = max(0, sum_j (p_j + rho_j g . (x - x_j)) W_j / sum_j W_j) (Wendland's C2 of support
     6r), and the highest fluid particle with >= 3 fluid neighbours within 2r of the
@@ -78,8 +80,10 @@ def test_probes_are_the_shepard_average_and_the_column_top(still):
             q = d / h
             w = np.maximum(1 - q, 0) ** 4 * (1 + 4 * q) * (d < h)
             carried = p + rho * ((np.array(probe.position) - x) @ g)
-            expected = max((w * carried).sum() / w.sum(), 0.0) if w.sum() > 0 else 0.0
-            assert got[k] == pytest.approx(expected, rel=1e-5, abs=1e-3), probe
+            average = (w * carried).sum() / w.sum() if w.sum() > 0 else 0.0
+            assert got[k] == pytest.approx(max(average, 0.0), rel=1e-5, abs=1e-3), probe
+            if probe.name == "above":
+                assert average < -100.0 and got[k] == 0.0, average  # Pa: the clip at 0 acted
         else:
             column = (np.abs(x[:, 0] - probe.position[0]) <= 2 * r) & (nb >= 3)
             assert got[k] == pytest.approx(x[column, UP_AXIS].max() + r, abs=1e-6), probe
@@ -117,19 +121,21 @@ def test_floor_probes_read_rho0_g_H(still):
     SETTLED, read rho0 g H within 1 %. The probe carries each row's pressure down to the
     face with its hydrostatic part (Adami et al. 2012, eq. 27), so an exactly hydrostatic
     field reads rho0 g H, and the reading is the fluid's own error near the floor.
-    Measured: WCSPH +0.4 %, PCISPH +0.5 %, every probe along the floor within 0.1 % of
-    that mean. (The plain Shepard average read rho0 g (H - r) on the exact field, -2.1 %
-    at 4r; with the cubic spline at 4r the field itself is about 2 % high near the floor.)"""
+    Measured: WCSPH +0.39 %, PCISPH +0.52 %, the probes along the floor within 0.1 % of
+    rho0 g H of each other. (The plain average reads about rho0 g (H - r) on the exact
+    field, -2.7 % at 6r; with the cubic spline at 4r the field itself is about 2 % high
+    near the floor.)"""
     sim, _, mean = still
-    floor = mean[_kind(sim, "F")]
-    error = floor.mean() / (RHO0 * G * DEPTH) - 1
+    floor = mean[_kind(sim, "F")] / (RHO0 * G * DEPTH)
+    error = floor.mean() - 1
     assert abs(error) < 0.01, f"{sim.solver_name}: floor probes {100 * error:+.2f} % from rho0 g H"
+    assert np.ptp(floor) < 0.003, f"{sim.solver_name}: floor probes spread {100 * np.ptp(floor):.2f} %"
 
 
 def test_mid_depth_probes_read_the_hydrostatic_pressure(still):
-    """Away from walls the kernel is whole, and a linear field's Shepard average at the
-    probe is the field there: the probes at y = H / 2 read rho0 g (H - y) within 1 %
-    (measured, averaged along x and over [1.0, 1.5] s: WCSPH +0.1 %, PCISPH +0.2 %)."""
+    """Away from walls the kernel is whole: the carried term averages to nothing in a
+    linear field, and the probes at y = H / 2 read rho0 g (H - y) within 1 % (measured,
+    averaged along x and over [1.0, 1.5] s: WCSPH +0.14 %, PCISPH +0.24 %)."""
     sim, _, mean = still
     mid = mean[_kind(sim, "M")]
     error = mid.mean() / (RHO0 * G * (DEPTH - MID)) - 1

@@ -117,7 +117,9 @@ class Solver(NeighbourSums):
         self.corrected = scene.physics.gradient_correction
         if self.corrected:
             self.grad_l = ti.Matrix.field(self.dim, self.dim, float, max(state.n_fluid, 1))
-        self.gravity_scale = 1.0
+        # the gravity factor of the last step (set by ``step``); before the first, t = 0's,
+        # which the probes' first row reads
+        self.gravity_scale = self.gravity_ramp(0.0)
         self._stats_out = np.zeros(8)  # written by the integrating kernel: see integrate_pass
         self.sum_block = sum_block(self.n_fluid)  # terms per block of the fixed-order sums
         self.partial_sums = ti.field(float, max(1, -(-self.n_fluid // self.sum_block)))

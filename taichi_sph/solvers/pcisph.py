@@ -24,9 +24,15 @@ a wide neighbourhood the coupled responses of the neighbours add up in the worst
 long-wave mode, whose error an iteration multiplies by 1 - lambda with lambda above 2 (a
 mode analysis of the lattice: docs/methods.md, PCISPH). A smaller dt cannot help there,
 delta scaling as 1/dt^2; the step is redone at the same dt with ``relaxation``, which
-multiplies delta (1: the paper's), halved down to MIN_RELAXATION, and the run keeps it.
-Like the half-dt redo, only with adaptive dt and a tolerance goal, from the same
-``step_retries``.
+multiplies delta (1: the paper's), halved down to MIN_RELAXATION. Like the half-dt redo,
+only with adaptive dt and a tolerance goal, from the same ``step_retries``. The mode
+grows where the fluid is a dense lattice-like block, as a column is in its first steps;
+once the flow has stirred it the paper's delta converges again, and a halved one leaves
+the pressure noisier (the box's P1 at r = 10 mm: docs/methods.md, PCISPH). So after
+``recover_after`` steps in a row that needed no redo the relaxation is doubled back
+(up to 1); a raised one that diverges within that many steps is halved again and the
+wait doubles (a 6r column, which diverges at the paper's delta throughout, tries it
+ever more rarely).
 
 ``warm_start`` (not in the paper): a step starts from that fraction of the last step's
 pressure instead of 0, as IISPH starts from 0.5 p(t - dt) (Ihmsen et al. 2014).
@@ -49,6 +55,7 @@ from .base import Solver
 
 DIVERGED_GROWTH = 2.0  # a loop ending above its starting error by this factor has diverged
 MIN_RELAXATION = 0.125  # delta's smallest factor; below, a diverging solve halves dt instead
+RECOVER_STEPS = 50  # steps without a redo before a halved relaxation is doubled back (at first)
 
 
 @ti.data_oriented
@@ -78,7 +85,10 @@ class PCISPH(Solver):
         self.prototype = -sums["grad_sq"] - sums["grad_dot"]  # denominator of eq. 8
         self.last_iterations = 0
         self.redone_iterations = 0  # iterations of the last step's solves that were redone
-        self.relaxation = 1.0  # multiplies delta: halved for good when a solve diverges (>= MIN_RELAXATION)
+        self.relaxation = 1.0  # multiplies delta: halved when a solve diverges (>= MIN_RELAXATION)
+        self.calm_steps = 0  # steps in a row without a redo (see _recover)
+        self.recover_after = RECOVER_STEPS  # calm steps before the relaxation is doubled back
+        self.raised = False  # whether the relaxation was raised fewer than recover_after steps ago
         self.last_diverged = False
         self.last_error = 0.0
         self.last_converged = True
@@ -115,12 +125,26 @@ class PCISPH(Solver):
         while self.redo_wanted(retries):
             retries += 1
             if self.last_diverged and self.relaxation > MIN_RELAXATION:
+                if self.raised:  # raised too soon: wait twice as long before the next try
+                    self.recover_after *= 2
                 self.relaxation *= 0.5
+                self.raised, self.calm_steps = False, 0
             else:
                 dt *= 0.5
             self._restart(self.viscosity, self.boundary_viscosity, self.gravity_scale, dt)
             self.predict_correct(dt)
+        if retries == 0:
+            self._recover()
         return dt, retries
+
+    def _recover(self) -> None:
+        """One more step without a redo: after ``recover_after`` in a row, a raise has held
+        and a halved relaxation is doubled back (at most to 1)."""
+        self.calm_steps += 1
+        if self.calm_steps >= self.recover_after:
+            self.calm_steps, self.raised = 0, False
+            if self.relaxation < 1.0:
+                self.relaxation, self.raised = min(1.0, 2.0 * self.relaxation), True
 
     def predict_correct(self, dt: float) -> None:
         """The step's first kernel set the starting p (``_after_density``) and made the
