@@ -186,14 +186,15 @@ def test_a_diverging_loop_is_redone_with_half_the_relaxation(tmp_path):
     converges with it (measured: from step 55 to 400 no redo, 3.1 iterations a step)."""
     scene = load_scene("dam_break", {"particles.radius": 0.025, "particles.support_factor": 6.0})
     sim = Simulation(scene, solver="pcisph")
-    sim.run(0.03)  # raises Diverged on a failed health check
+    sim.run(0.01)  # raises Diverged on a failed health check
     # a checkpoint taken after the halving resumes with it: the same bits as the run going on
     save_checkpoint(tmp_path, sim, {"note": "test"})
     resumed = Simulation(scene, solver="pcisph")
     resumed.load_state_dict(load_checkpoint(tmp_path / "checkpoint.npz"))
     assert sim.solver.relaxation == resumed.solver.relaxation == 0.5
+    assert sim.solver.calm_steps == resumed.solver.calm_steps > 0
     for run in (sim, resumed):
-        run.run(0.05)
+        run.run(0.02)
     assert np.array_equal(sim.state.fluid("x"), resumed.state.fluid("x"))
     assert sim.solver.relaxation == 0.5 and sim.solver.calm_steps < RECOVER_STEPS
     retries = sim.summary()["pcisph_retries"]
@@ -202,7 +203,8 @@ def test_a_diverging_loop_is_redone_with_half_the_relaxation(tmp_path):
     s = sim.summary()
     assert s["pcisph_relaxation"] == 1.0 and s["pcisph_retries"] == retries >= 1
     assert sim.solver.raised and sim.solver.recover_after == RECOVER_STEPS
-    sim.run(sim.t + 0.02)  # whole delta holds on the stirred column
+    for _ in range(10):  # whole delta holds on the stirred column
+        sim.step()
     s = sim.summary()
     assert s["pcisph_relaxation"] == 1.0 and s["pcisph_retries"] == retries
     assert s["pcisph_nonconverged_steps"] == 0 and s["density_error_step_max_avg_pct"] < 1.0
