@@ -12,11 +12,11 @@ Dividing by the kernel sum makes the reading an average, so a probe on a wall fa
 where the wall cuts the kernel and only the fluid on one side contributes, reads the
 pressure of the first rows of fluid rather than a truncated sum; the hydrostatic term
 carries each row's pressure to the face. Without it (``output.probe_pressure =
-"shepard"``: the plain average of p_j, as a gauge of DualSPHysics reads), the rows at r
-and 3r from the face (support 4r) average to a mean distance of about r, and on the
-floor under still water of depth H the exact field reads about rho0 g (H - r) (-2.1 % on
-settled particles at r = 10 mm, H = 0.5 m); carried, the exact field reads rho0 g H, and the probe reads
-the fluid's own error. In a linear field away from walls the term averages to zero.
+"shepard"``: the plain average of p_j), the rows at r and 3r from the face (support 4r)
+average to a mean distance of about r, and on the floor under still water of depth H
+the exact field reads about rho0 g (H - r) (-2.1 % on settled particles at r = 10 mm,
+H = 0.5 m); carried, the exact field reads rho0 g H, and the probe reads the fluid's own
+error. In a linear field away from walls the term averages to zero.
 
 A **height** probe reads the free-surface height above the floor (y = 0) at the probe's
 horizontal position (x in 2D, x and z in 3D; its vertical coordinate is not used): the

@@ -29,8 +29,8 @@ only with adaptive dt and a tolerance goal, from the same ``step_retries``. The 
 grows where the fluid is a dense lattice-like block, as a column is in its first steps;
 once the flow has stirred it the paper's delta converges again, and a halved one leaves
 the pressure noisier (the box's P1 at r = 10 mm: docs/methods.md, PCISPH). So after
-``recover_after`` steps in a row that needed no redo the relaxation is doubled back
-(up to 1); a raised one that diverges within that many steps is halved again and the
+``recover_after`` steps without a redo since it last changed, the relaxation is doubled
+back (up to 1); a raised one that diverges within that many steps is halved again and the
 wait doubles (a 6r column, which diverges at the paper's delta throughout, tries it
 ever more rarely).
 
@@ -86,7 +86,7 @@ class PCISPH(Solver):
         self.last_iterations = 0
         self.redone_iterations = 0  # iterations of the last step's solves that were redone
         self.relaxation = 1.0  # multiplies delta: halved when a solve diverges (>= MIN_RELAXATION)
-        self.calm_steps = 0  # steps in a row without a redo (see _recover)
+        self.calm_steps = 0  # steps without a redo since the relaxation last changed (see _recover)
         self.recover_after = RECOVER_STEPS  # calm steps before the relaxation is doubled back
         self.raised = False  # whether the relaxation was raised fewer than recover_after steps ago
         self.last_diverged = False
@@ -138,8 +138,9 @@ class PCISPH(Solver):
         return dt, retries
 
     def _recover(self) -> None:
-        """One more step without a redo: after ``recover_after`` in a row, a raise has held
-        and a halved relaxation is doubled back (at most to 1)."""
+        """One more step without a redo: after ``recover_after`` of them since the
+        relaxation last changed, a raise has held and a halved relaxation is doubled back
+        (at most to 1)."""
         self.calm_steps += 1
         if self.calm_steps >= self.recover_after:
             self.calm_steps, self.raised = 0, False
