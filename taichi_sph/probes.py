@@ -60,14 +60,16 @@ def probe_slot(t: float, probe_dt: float) -> int:
 class ProbeSet:
     """The scene's probes on a simulation's fluid; ``sample()`` returns one value per
     probe (Pa or m) at the current state. A sample visits every fluid particle once per
-    probe, without the grid: probes are few, and samples rarer than steps."""
+    probe, without the grid: probes are few, and samples rarer than steps. ``pressure``
+    names the pressure reading ("carried" or "shepard"); by default the scene's
+    ``output.probe_pressure``."""
 
-    def __init__(self, probes, solver, state):
+    def __init__(self, probes, solver, state, pressure: str | None = None):
         self.count = len(probes)
         self.dim = state.dim
         self.state, self.W = state, solver.W
         self.solver, self.gravity = solver, solver.gravity
-        self.carried = solver.scene.output.probe_pressure == "carried"
+        self.carried = (pressure or solver.scene.output.probe_pressure) == "carried"
         self.n_fluid = solver.n_fluid
         self.support = solver.support
         self.radius = solver.radius

@@ -62,6 +62,13 @@ def _kind(sim, prefix: str) -> np.ndarray:
     return np.array([k for k, p in enumerate(sim.scene.probes) if p.name.rstrip("0123456789") == prefix])
 
 
+def _wendland_weights(x, position, support):
+    """Wendland's C2 (1 - q)^4 (1 + 4 q) of each particle about a probe, q = d / support
+    (unnormalised: the Shepard average divides its constant out)."""
+    q = np.linalg.norm(x - np.array(position), axis=1) / support
+    return np.maximum(1 - q, 0) ** 4 * (1 + 4 * q) * (q < 1)
+
+
 def test_probes_are_the_carried_average_and_the_column_top(still):
     """The kernel's readings equal the definitions evaluated in numpy on the same state:
     p = max(0, sum_j (p_j + rho_j g . (x - x_j)) W_j / sum_j W_j) (Wendland's C2 of support
@@ -76,9 +83,7 @@ def test_probes_are_the_carried_average_and_the_column_top(still):
     nb = sim.state.n_neighbors.to_numpy()[:n]
     for k, probe in enumerate(sim.scene.probes):
         if probe.kind == "pressure":
-            d = np.linalg.norm(x - np.array(probe.position), axis=1)
-            q = d / h
-            w = np.maximum(1 - q, 0) ** 4 * (1 + 4 * q) * (d < h)
+            w = _wendland_weights(x, probe.position, h)
             carried = p + rho * ((np.array(probe.position) - x) @ g)
             average = (w * carried).sum() / w.sum() if w.sum() > 0 else 0.0
             assert got[k] == pytest.approx(max(average, 0.0), rel=1e-5, abs=1e-3), probe
@@ -96,19 +101,13 @@ def test_shepard_probes_read_the_plain_average(still):
     state. On the floor that is the first rows' pressure: below the carried reading by
     rho0 g times their kernel-weighted height, 2-3 % of rho0 g H here (r = 0.01 m, H = 0.5 m)."""
     sim, carried_probes, _ = still
-    scene = sim.solver.scene
-    sim.solver.scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, probe_pressure="shepard"))
-    try:
-        plain_probes = ProbeSet(scene.probes, sim.solver, sim.state)
-    finally:
-        sim.solver.scene = scene
-    plain, carried = plain_probes.sample(), carried_probes.sample()
-    n, h = sim.state.n_fluid, sim.solver.support
+    plain = ProbeSet(sim.scene.probes, sim.solver, sim.state, pressure="shepard").sample()
+    carried = carried_probes.sample()
+    n = sim.state.n_fluid
     x, p = sim.state.x.to_numpy()[:n].astype(np.float64), sim.state.p.to_numpy()[:n].astype(np.float64)
-    for k, probe in enumerate(scene.probes):
+    for k, probe in enumerate(sim.scene.probes):
         if probe.kind == "pressure":
-            q = np.linalg.norm(x - np.array(probe.position), axis=1) / h
-            w = np.maximum(1 - q, 0) ** 4 * (1 + 4 * q) * (q < 1)
+            w = _wendland_weights(x, probe.position, sim.solver.support)
             expected = (w * p).sum() / w.sum() if w.sum() > 0 else 0.0
             assert plain[k] == pytest.approx(expected, rel=1e-5, abs=1e-3), probe
     floor = _kind(sim, "F")
